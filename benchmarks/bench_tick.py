@@ -1,0 +1,70 @@
+"""Compute time of one tick of the 3-actuator path-control chain, and of each block.
+
+Prints median and p99 in microseconds and as a share of the 10 ms period. The chain runs a
+real path against the ideal actuators, so every block does its moving-path work. Run with
+`make bench` (or .venv/bin/python benchmarks/bench_tick.py [ticks]).
+"""
+
+from __future__ import annotations
+
+import gc
+import platform
+import sys
+import time
+
+import numpy as np
+
+from config import CONFIG_DIR
+from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
+from runtime.chain import Chain, load_controller
+
+AXES = ("slew", "main", "knuckle")
+START = [0.0, 1.30, 1.90]
+POINTS = [[0.5, 1.45, 1.75], [0.8, 1.40, 1.60], [0.2, 1.25, 1.80], [0.0, 1.30, 1.90]]
+
+
+def run(chain: Chain, plant: IdealActuators, ticks: int) -> np.ndarray:
+    chain.block("path").start(POINTS, start=START)
+    times = np.zeros(ticks, dtype=np.int64)
+    perf = time.perf_counter_ns
+    for k in range(ticks):
+        x = plant.read()
+        t0 = perf()
+        out = chain.step(x)
+        times[k] = perf() - t0
+        plant.step(out)
+        if chain.block("path").state.value == "idle":
+            chain.block("path").start(POINTS)
+    return times
+
+
+def main() -> None:
+    ticks = int(sys.argv[1]) if len(sys.argv) > 1 else 30_000
+    cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
+    period_us = cfg.scheduler.period_ns / 1e3
+    print(f"machine: {platform.machine()}, {platform.processor() or '?'}, Python {platform.python_version()}")
+    print(f"chain {cfg.name}: {ticks} ticks, period {period_us / 1e3:g} ms\n")
+
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
+    t = run(Chain(cfg, profile=False), plant, ticks)[1000:] / 1e3
+    med, p99, mx = np.median(t), np.percentile(t, 99), t.max()
+    print("whole tick (chain.step, no per-block timing)")
+    print(f"  median {med:7.1f} us ({100 * med / period_us:.2f} % of period)")
+    print(f"  p99    {p99:7.1f} us ({100 * p99 / period_us:.2f} % of period)   goal <= 2 %")
+    print(f"  max    {mx:7.1f} us")
+
+    chain = Chain(cfg, profile=True)
+    plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
+    run(chain, plant, ticks)
+    gc.enable()
+    print("\nper block (with per-block timing on)")
+    print(f"  {'block':<18}{'median us':>10}{'p99 us':>9}{'% period p99':>14}")
+    for name, s in chain.block_timing().items():
+        print(f"  {name:<18}{s['p50_us']:>10.2f}{s['p99_us']:>9.2f}{100 * s['p99_us'] / period_us:>13.3f}%")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,266 @@
+"""Loading and validating the project's YAML configuration.
+
+Every error names the file, the key and what was expected, so a malformed config refuses to
+start with a message an engineer can act on. The YAML files live beside this module.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from control_blocks.kinematics import CraneGeometry, Linkage
+from control_blocks.path_generator import AxisLimits
+
+CONFIG_DIR = Path(__file__).resolve().parent
+DEFAULT_CRANE = CONFIG_DIR / "crane_hmf2020k4.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration file is malformed; the message names the file and the key."""
+
+    def __init__(self, file: str | Path, key: str, message: str) -> None:
+        self.file = str(file)
+        self.key = key
+        where = f"{self.file}: {key}" if key else self.file
+        super().__init__(f"{where}: {message}")
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Parse a YAML file; syntax errors are reported with their line and column."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(path, "", f"cannot read: {exc.strerror or exc}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        pos = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise ConfigError(path, "", f"{pos}invalid YAML: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(path, "", f"invalid YAML: {exc}") from None
+
+
+class Section:
+    """A mapping read from YAML that knows its file and key path, for precise errors."""
+
+    def __init__(self, data: Any, file: str | Path, key: str = "") -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(file, key, f"expected a mapping, got {type(data).__name__}")
+        self.data = data
+        self.file = file
+        self.key = key
+
+    def _path(self, name: str) -> str:
+        return f"{self.key}.{name}" if self.key else name
+
+    def error(self, name: str, message: str) -> ConfigError:
+        return ConfigError(self.file, self._path(name), message)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def names(self) -> list[str]:
+        return list(self.data)
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        if name not in self.data:
+            if default is ...:
+                raise self.error(name, "missing required key")
+            return default
+        return self.data[name]
+
+    def section(self, name: str) -> Section:
+        return Section(self.raw(name), self.file, self._path(name))
+
+    def number(
+        self,
+        name: str,
+        default: Any = ...,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        lo_open: bool = False,
+    ) -> float:
+        value = self.raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(name, f"expected a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v) or (v <= lo if lo_open else v < lo) or v > hi:
+            left = "(" if lo_open else "["
+            raise self.error(name, f"expected a number in {left}{lo:g}, {hi:g}], got {value!r}")
+        return v
+
+    def integer(self, name: str, default: Any = ..., lo: int = 0, hi: int = 2**62) -> int:
+        value = self.raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise self.error(name, f"expected an integer in [{lo}, {hi}], got {value!r}")
+        return value
+
+    def string(self, name: str, default: Any = ..., choices: tuple[str, ...] = ()) -> str:
+        value = self.raw(name, default)
+        if not isinstance(value, str):
+            raise self.error(name, f"expected a string, got {value!r}")
+        if choices and value not in choices:
+            raise self.error(name, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def boolean(self, name: str, default: Any = ...) -> bool:
+        value = self.raw(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"expected true or false, got {value!r}")
+        return value
+
+    def numbers(self, name: str, length: int | None = None) -> list[float]:
+        value = self.raw(name)
+        if not isinstance(value, list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise self.error(name, f"expected a list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise self.error(name, f"expected {length} numbers, got {len(value)}")
+        return [float(v) for v in value]
+
+    def reject_unknown(self, allowed: tuple[str, ...]) -> None:
+        for name in self.data:
+            if name not in allowed:
+                raise self.error(str(name), f"unknown key (allowed: {', '.join(allowed)})")
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """One actuator of the crane as the controller sees it (actuator space)."""
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    vmax_out: float
+    vmax_in: float
+    wn: float
+    deadband_out: float
+    deadband_in: float
+    kff_out: float
+    kff_in: float
+    kp: float
+
+    def axis_limits(self) -> AxisLimits:
+        return AxisLimits(self.name, self.lower, self.upper, self.vmax_out, self.vmax_in, self.wn)
+
+
+@dataclass(frozen=True)
+class CraneConfig:
+    name: str
+    file: str
+    geometry: CraneGeometry
+    actuators: dict[str, ActuatorSpec]
+    u_threshold: float
+
+    def axes(self, names: list[str] | tuple[str, ...]) -> list[AxisLimits]:
+        return [self.actuators[n].axis_limits() for n in names]
+
+
+ACTUATOR_NAMES = ("slew", "main", "knuckle", "telescope")
+_ACTUATOR_KEYS = (
+    "unit",
+    "min",
+    "max",
+    "vmax_out",
+    "vmax_in",
+    "wn",
+    "deadband_out",
+    "deadband_in",
+    "kff_out",
+    "kff_in",
+    "kp",
+)
+
+
+def _linkage(sec: Section, stroke: ActuatorSpec, poly: list[float]) -> Linkage:
+    sec.reject_unknown(("a", "b", "c", "d", "f", "g", "offset"))
+    values = {k: sec.number(k, lo=0.0, lo_open=True) for k in ("a", "b", "c", "d", "f", "g")}
+    linkage = Linkage(
+        **values,
+        offset=sec.number("offset"),
+        x_min=stroke.lower,
+        x_max=stroke.upper,
+        poly=tuple(poly),
+    )
+    for x in (stroke.lower, stroke.upper):
+        try:
+            linkage.theta(x)
+        except ValueError:
+            raise sec.error(
+                "", f"cylinder length {x} m (stroke limit of {stroke.name}) is outside the linkage"
+            ) from None
+    return linkage
+
+
+def load_crane(path: str | Path = DEFAULT_CRANE) -> CraneConfig:
+    """Load and validate a crane description (geometry, actuator limits, valve data)."""
+    root = Section(load_yaml(path), path)
+    root.reject_unknown(("name", "geometry", "actuators", "path_generator"))
+    acts_sec = root.section("actuators")
+    actuators: dict[str, ActuatorSpec] = {}
+    for name in acts_sec.names():
+        if name not in ACTUATOR_NAMES:
+            raise acts_sec.error(name, f"unknown actuator (known: {', '.join(ACTUATOR_NAMES)})")
+        a = acts_sec.section(name)
+        a.reject_unknown(_ACTUATOR_KEYS)
+        lower, upper = a.number("min"), a.number("max")
+        if not lower < upper:
+            raise a.error("max", f"must be greater than min ({lower}), got {upper}")
+        actuators[name] = ActuatorSpec(
+            name=name,
+            unit=a.string("unit", choices=("m", "rad")),
+            lower=lower,
+            upper=upper,
+            vmax_out=a.number("vmax_out", lo=0.0, lo_open=True),
+            vmax_in=a.number("vmax_in", lo=0.0, lo_open=True),
+            wn=a.number("wn", lo=0.0, lo_open=True),
+            deadband_out=a.number("deadband_out", lo=0.0, hi=0.99),
+            deadband_in=a.number("deadband_in", lo=-0.99, hi=0.0),
+            kff_out=a.number("kff_out", lo=0.0),
+            kff_in=a.number("kff_in", lo=0.0),
+            kp=a.number("kp", lo=0.0),
+        )
+    for needed in ("main", "knuckle"):
+        if needed not in actuators:
+            raise acts_sec.error(needed, "missing required actuator")
+    geo = root.section("geometry")
+    geo.reject_unknown(
+        (
+            "l1",
+            "l2",
+            "l3",
+            "l4",
+            "l5",
+            "l6",
+            "main_linkage",
+            "knuckle_linkage",
+            "inverse_polynomials",
+            "slew_pinion_radius",
+        )
+    )
+    polys = geo.section("inverse_polynomials")
+    geometry = CraneGeometry(
+        **{k: geo.number(k, lo=0.0) for k in ("l1", "l2", "l3", "l4", "l5", "l6")},
+        main=_linkage(geo.section("main_linkage"), actuators["main"], polys.numbers("main", 10)),
+        knuckle=_linkage(
+            geo.section("knuckle_linkage"), actuators["knuckle"], polys.numbers("knuckle", 10)
+        ),
+        slew_pinion_radius=geo.number("slew_pinion_radius", lo=0.0, lo_open=True),
+    )
+    pg = root.section("path_generator") if root.has("path_generator") else Section({}, path)
+    return CraneConfig(
+        name=root.string("name"),
+        file=str(path),
+        geometry=geometry,
+        actuators=actuators,
+        u_threshold=pg.number("u_threshold", 0.8, lo=0.0, hi=1.0, lo_open=True),
+    )

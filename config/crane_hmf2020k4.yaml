@@ -1,0 +1,85 @@
+# HMF 2020K4 loader crane: geometry, actuator limits and valve data used by the controller.
+# Values come from the seed (../shared/seeds, see ../shared/design/PARAMETERS.md); every value
+# the seed does not give is marked "assumption:" with the reason.
+name: hmf2020k4
+
+geometry:
+  # Denavit-Hartenberg lengths, planar naming (Table 2.1, Paper F Table 1). The 3D naming of
+  # Table 2.6 is the same numbers: l1x=l1, l1z=l2, l2x=l3, l2z=l4, l3x=l5, l3z=l6.
+  l1: 0.250
+  l2: 1.569
+  l3: 2.400
+  l4: 0.070
+  l5: 2.429
+  l6: 0.093
+  # Main joint linkage (Table 2.3, Eq. 2.47-2.53); offset is theta~_m.
+  main_linkage: {a: 1.473, b: 1.514, c: 0.143, d: 0.490, f: 0.170, g: 0.340, offset: 1.3}
+  # Knuckle joint linkage (Table 2.4, Eq. 2.54-2.60), named h i j k m n in the seed and mapped
+  # onto the same a b c d f g roles as the main linkage; offset is theta~_k.
+  knuckle_linkage: {a: 1.626, b: 1.650, c: 0.168, d: 0.490, f: 0.220, g: 0.280, offset: 3.1086}
+  # Inverse actuator kinematics x(theta), 9th-order fits, coefficients p9 .. p0 (Table 2.5).
+  inverse_polynomials:
+    main: [-8.324e-5, 4.068e-4, -4.087e-4, -1.797e-3, 2.914e-3, 1.293e-2, -4.794e-2, 2.438e-2, 3.471e-1, 1.291]
+    knuckle: [-2.044e-5, -2.996e-4, -1.571e-3, -4.609e-3, -1.045e-2, -1.135e-2, 3.451e-3, 1.153e-2, 3.042e-1, 1.923]
+  slew_pinion_radius: 0.105      # m (Paper E Table 1)
+
+# Actuator space: slew in rad, cylinders in m. "out" = positive velocity (extension).
+actuators:
+  slew:
+    unit: rad
+    # assumption: the seed gives no slew range; +-1.6 rad covers the paths it shows.
+    min: -1.6
+    max: 1.6
+    vmax_out: 0.1                # rad/s (Table 3.1)
+    vmax_in: 0.1
+    wn: 1.0                      # rad/s (Table 3.1)
+    deadband_out: 0.23           # Paper A Table 5
+    deadband_in: -0.26
+    kff_out: 8.84                # s/rad (Paper E Table 4)
+    kff_in: 8.84
+    kp: 4.68                     # 1/rad (Table 3.2)
+  main:
+    unit: m
+    # assumption: the seed gives the 0.75 m stroke (Paper D Table 2) but not the retracted
+    # length; 1.06 m puts the stroke where theta_m(x_m) is monotonic and the Table 2.5 fit holds
+    # (fit error < 0.3 mm there, see tests/test_kinematics.py).
+    min: 1.06
+    max: 1.81
+    vmax_out: 0.032              # m/s (Table 3.1)
+    vmax_in: 0.046
+    wn: 4.0
+    deadband_out: 0.24
+    deadband_in: -0.22
+    kff_out: 30.16               # s/m, A/Qmax (Paper C Table 5)
+    kff_in: 18.37
+    kp: 4.72                     # 1/m (Table 3.2)
+  knuckle:
+    unit: m
+    # assumption: 0.85 m stroke (Paper D Table 2) placed at 1.17 m for the same reason as main.
+    min: 1.17
+    max: 2.02
+    vmax_out: 0.036
+    vmax_in: 0.047
+    wn: 5.0
+    deadband_out: 0.21
+    deadband_in: -0.31
+    kff_out: 26.51
+    kff_in: 14.72
+    kp: 19.71
+  telescope:
+    unit: m
+    # assumption: the seed uses xt from about 1.5 to 4.6 m (Paper F Figs. 11-16); 1.2..4.7 m.
+    min: 1.2
+    max: 4.7
+    # assumption: no vmax for the telescope in the seed; 0.1 m/s out and in.
+    vmax_out: 0.1
+    vmax_in: 0.1
+    wn: 6.0                      # assumption: lowest tip eigenfrequency, Eq. 3.57
+    deadband_out: 0.33           # Paper F Table 6
+    deadband_in: -0.33
+    kff_out: 3.33                # s/m (Paper F Table 7)
+    kff_in: 3.7
+    kp: 2.0
+
+path_generator:
+  u_threshold: 0.8               # Paper A Eq. 9

@@ -1,0 +1,36 @@
+"""Position feedback with direction-dependent velocity feedforward."""
+
+from __future__ import annotations
+
+from control_blocks.validation import check_range
+
+
+class PositionFeedforward:
+    """u = v_ref k_ff + (x_ref - x) k_p, saturated to [-1, 1]: Eq. 3.14 (Paper A Eq. 29).
+
+    k_ff is ``kff_out`` when v_ref > 0 (out-stroke) and ``kff_in`` otherwise, the theoretical
+    values being A/Qmax for each chamber (Paper C Table 5). The gains are plain attributes so a
+    validated parameter change can replace them at a tick boundary.
+    """
+
+    inputs = ("x_ref", "v_ref", "x")
+    outputs = ("u",)
+    tunable = ("kp", "kff_out", "kff_in", "u_max")
+
+    def __init__(self, kp: float, kff_out: float, kff_in: float, u_max: float = 1.0) -> None:
+        self.kp = check_range("kp", kp, 0.0, 1e4)
+        self.kff_out = check_range("kff_out", kff_out, 0.0, 1e4)
+        self.kff_in = check_range("kff_in", kff_in, 0.0, 1e4)
+        self.u_max = check_range("u_max", u_max, 0.0, 1.0, lo_open=True)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x_ref: float, v_ref: float, x: float) -> float:
+        kff = self.kff_out if v_ref > 0.0 else self.kff_in
+        u = v_ref * kff + (x_ref - x) * self.kp
+        if u > self.u_max:
+            return self.u_max
+        if u < -self.u_max:
+            return -self.u_max
+        return u

@@ -1,0 +1,81 @@
+"""Backward-Euler integrator and backward-difference differentiator."""
+
+from __future__ import annotations
+
+import math
+
+from control_blocks.validation import ParameterError, check_positive, check_sample_time
+
+
+class BackwardEulerIntegrator:
+    """y_k = clamp(y_{k-1} + Ts u_k, lower, upper).
+
+    The backward-Euler discretisation the seed uses for its adaptive laws (Paper B sec. 5,
+    "discretised using backward Euler"). Anti-windup by clamping the state itself at the limits,
+    and by ``hold`` (freeze the state, for example while the valve output saturates).
+    """
+
+    inputs = ("u",)
+    outputs = ("y",)
+
+    def __init__(
+        self,
+        ts: float,
+        initial: float = 0.0,
+        lower: float = -math.inf,
+        upper: float = math.inf,
+    ) -> None:
+        self.ts = check_sample_time(ts)
+        if not lower < upper:
+            raise ParameterError(f"parameter 'lower' ({lower}) must be below 'upper' ({upper})")
+        if not lower <= initial <= upper:
+            raise ParameterError(
+                f"parameter 'initial' must be in [{lower:g}, {upper:g}], got {initial!r}"
+            )
+        self.lower = float(lower)
+        self.upper = float(upper)
+        self.initial = float(initial)
+        self.hold = False
+        self.reset()
+
+    def reset(self, value: float | None = None) -> None:
+        self.y = self.initial if value is None else min(max(value, self.lower), self.upper)
+
+    def step(self, u: float) -> float:
+        if not self.hold:
+            y = self.y + self.ts * u
+            if y > self.upper:
+                y = self.upper
+            elif y < self.lower:
+                y = self.lower
+            self.y = y
+        return self.y
+
+
+class BackwardDifference:
+    """Velocity from a position sensor: v_k = (x_k - x_{k-1}) / Ts, optionally low-passed.
+
+    With ``wf`` given, v is passed through the low-pass of Paper F Eq. 61
+    (alpha = 1 / (1 + wf Ts)). The first sample after ``reset()`` gives 0. The seed derives the
+    actuator velocities this way (Paper A Fig. 17, "the derivative of the position sensor").
+    """
+
+    inputs = ("x",)
+    outputs = ("v",)
+
+    def __init__(self, ts: float, wf: float | None = None) -> None:
+        self.ts = check_sample_time(ts)
+        self.alpha = 0.0 if wf is None else 1.0 / (1.0 + check_positive("wf", wf) * self.ts)
+        self.reset()
+
+    def reset(self) -> None:
+        self._x_prev = math.nan
+        self.v = 0.0
+
+    def step(self, x: float) -> float:
+        if self._x_prev != self._x_prev:
+            self._x_prev = x
+        raw = (x - self._x_prev) / self.ts
+        self._x_prev = x
+        self.v = self.alpha * self.v + (1.0 - self.alpha) * raw
+        return self.v

@@ -1,0 +1,311 @@
+"""A chain of blocks executed in a fixed order on a flat list of float signals.
+
+Built from a controller YAML file (see ``config/controllers/``): which blocks, in which order,
+their parameters and how their ports connect. Every name is resolved to a list index when the
+chain is built, so a tick is a loop over (step function, input indices, output indices) with no
+look-ups by name. A signal is a chain input or ``<block>.<port>`` (renamed with ``outputs:``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from config import CONFIG_DIR, ConfigError, CraneConfig, Section, load_crane, load_yaml
+from runtime.block_types import BuildContext, build_block
+from runtime.rt import RtSettings
+from runtime.scheduler import OverrunPolicy
+from runtime.timing import ExecStats
+
+
+@dataclass
+class Node:
+    name: str
+    type: str
+    block: Any
+    params: dict
+    axis: str | None
+    in_idx: tuple[int, ...]
+    out_idx: tuple[int, ...]
+    stats: ExecStats = field(default_factory=lambda: ExecStats(4096))
+
+
+@dataclass(frozen=True)
+class SchedulerSettings:
+    period_ns: int
+    overrun_policy: OverrunPolicy
+    max_consecutive_overruns: int
+    warmup_ticks: int
+
+
+@dataclass
+class ControllerConfig:
+    name: str
+    file: str
+    crane: CraneConfig
+    scheduler: SchedulerSettings
+    rt: RtSettings
+    inputs: list[str]
+    outputs: list[str]
+    blocks: list[dict]  # expanded block entries, kept for building fresh chains (replay)
+
+    @property
+    def ts(self) -> float:
+        return self.scheduler.period_ns / 1e9
+
+
+def _expand(entries: list, file: str) -> list[tuple[str, dict]]:
+    """Expand ``for_each`` entries, substituting ``<axis>`` in every string."""
+    out = []
+    for i, entry in enumerate(entries):
+        key = f"blocks[{i}]"
+        if not isinstance(entry, dict):
+            raise ConfigError(file, key, f"expected a mapping, got {entry!r}")
+        axes = entry.get("for_each")
+        if axes is None:
+            out.append((key, entry))
+            continue
+        if not isinstance(axes, list) or not all(isinstance(a, str) for a in axes):
+            raise ConfigError(file, f"{key}.for_each", f"expected a list of names, got {axes!r}")
+        body = {k: v for k, v in entry.items() if k != "for_each"}
+        for axis in axes:
+            out.append((f"{key}[{axis}]", _substitute(body, axis)))
+    return out
+
+
+def _substitute(value: Any, axis: str) -> Any:
+    if isinstance(value, str):
+        return value.replace("<axis>", axis)
+    if isinstance(value, dict):
+        return {_substitute(k, axis): _substitute(v, axis) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_substitute(v, axis) for v in value]
+    return value
+
+
+def load_controller(path: str | Path) -> ControllerConfig:
+    """Load and validate a controller config; nothing is built if anything is wrong."""
+    path = Path(path)
+    file = str(path)
+    root = Section(load_yaml(path), file)
+    root.reject_unknown(
+        (
+            "name",
+            "description",
+            "crane",
+            "period_ms",
+            "scheduler",
+            "rt",
+            "inputs",
+            "outputs",
+            "blocks",
+        )
+    )
+    crane_ref = root.string("crane", "crane_hmf2020k4.yaml")
+    crane_path = (
+        (path.parent / crane_ref) if (path.parent / crane_ref).exists() else CONFIG_DIR / crane_ref
+    )
+    if not crane_path.exists():
+        raise root.error(
+            "crane", f"crane file {crane_ref!r} not found next to the config or in {CONFIG_DIR}"
+        )
+    crane = load_crane(crane_path)
+    period_ms = root.number("period_ms", 10.0, lo=0.1, hi=1000.0)
+    sched = root.section("scheduler") if root.has("scheduler") else Section({}, file, "scheduler")
+    sched.reject_unknown(("overrun_policy", "max_consecutive_overruns", "warmup_ticks"))
+    rt = root.section("rt") if root.has("rt") else Section({}, file, "rt")
+    rt.reject_unknown(("enabled", "priority", "lock_memory", "cpus", "freeze_gc"))
+    cpus = rt.raw("cpus", [])
+    if not isinstance(cpus, list) or not all(isinstance(c, int) and c >= 0 for c in cpus):
+        raise rt.error("cpus", f"expected a list of CPU numbers, got {cpus!r}")
+    inputs = root.raw("inputs")
+    outputs = root.raw("outputs")
+    for key, names in (("inputs", inputs), ("outputs", outputs)):
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise root.error(key, f"expected a list of signal names, got {names!r}")
+        if len(set(names)) != len(names):
+            raise root.error(key, f"duplicate signal names in {names}")
+    entries = root.raw("blocks")
+    if not isinstance(entries, list) or not entries:
+        raise root.error("blocks", "expected a non-empty list of blocks")
+    cfg = ControllerConfig(
+        name=root.string("name"),
+        file=file,
+        crane=crane,
+        scheduler=SchedulerSettings(
+            period_ns=round(period_ms * 1e6),
+            overrun_policy=OverrunPolicy(
+                sched.string(
+                    "overrun_policy", "skip", choices=tuple(p.value for p in OverrunPolicy)
+                )
+            ),
+            max_consecutive_overruns=sched.integer("max_consecutive_overruns", 5, lo=1, hi=10_000),
+            warmup_ticks=sched.integer("warmup_ticks", 100, lo=0, hi=1_000_000),
+        ),
+        rt=RtSettings(
+            enabled=rt.boolean("enabled", False),
+            priority=rt.integer("priority", 80, lo=1, hi=99),
+            lock_memory=rt.boolean("lock_memory", True),
+            cpus=tuple(cpus),
+            freeze_gc=rt.boolean("freeze_gc", True),
+        ),
+        inputs=list(inputs),
+        outputs=list(outputs),
+        blocks=[],
+    )
+    for key, entry in _expand(entries, file):
+        cfg.blocks.append({"_key": key, **entry})
+    Chain(cfg)  # build once now, so every connection and parameter error surfaces at load
+    return cfg
+
+
+_ENTRY_KEYS = ("_key", "name", "type", "axis", "axes", "params", "connect", "outputs")
+
+
+class Chain:
+    """The executable chain. ``step(inputs)`` runs every block once, in order."""
+
+    def __init__(self, cfg: ControllerConfig, profile: bool = True) -> None:
+        self.cfg = cfg
+        self.profile = profile
+        self.ctx = BuildContext(ts=cfg.ts, crane=cfg.crane)
+        index: dict[str, int] = {}
+        for name in cfg.inputs:
+            index[name] = len(index)
+        self.nodes: list[Node] = []
+        self.by_name: dict[str, Node] = {}
+        for entry in cfg.blocks:
+            node = self._build_node(entry, index)
+            self.nodes.append(node)
+            self.by_name[node.name] = node
+        root = Section({"outputs": cfg.outputs}, cfg.file)
+        for name in cfg.outputs:
+            if name not in index:
+                raise root.error("outputs", f"signal {name!r} is produced by no block")
+        self.signal_index = index
+        self.signals = [0.0] * len(index)
+        self.n_inputs = len(cfg.inputs)
+        self._out_idx = tuple(index[n] for n in cfg.outputs)
+        self.outputs = [0.0] * len(cfg.outputs)
+        self._plan = tuple((n.block.step, n.in_idx, n.out_idx, n.stats) for n in self.nodes)
+
+    def _build_node(self, entry: dict, index: dict[str, int]) -> Node:
+        sec = Section({k: v for k, v in entry.items() if k != "_key"}, self.cfg.file, entry["_key"])
+        sec.reject_unknown(_ENTRY_KEYS[1:])
+        name = sec.string("name")
+        if name in self.by_name or name in index:
+            raise sec.error("name", f"duplicate block or signal name {name!r}")
+        type_name = sec.string("type")
+        axis = sec.string("axis", None) if sec.has("axis") else None
+        params_data = dict(sec.raw("params", {}) or {})
+        if type_name == "path_generator" and sec.has("axes"):
+            params_data["axes"] = sec.raw("axes")
+        params = Section(params_data, self.cfg.file, f"{sec.key}.params")
+        block = build_block(type_name, params, axis, self.ctx, sec)
+        connect = (
+            sec.section("connect") if sec.has("connect") else Section({}, self.cfg.file, sec.key)
+        )
+        for port in connect.names():
+            if port not in block.inputs:
+                raise connect.error(
+                    port,
+                    f"block {name!r} has no input {port!r} (inputs: {', '.join(block.inputs)})",
+                )
+        in_idx = []
+        for port in block.inputs:
+            signal = connect.string(port, port)
+            if signal not in index:
+                raise connect.error(
+                    port, f"input {port!r} of block {name!r} connects to unknown signal {signal!r}"
+                )
+            in_idx.append(index[signal])
+        renames = (
+            sec.section("outputs") if sec.has("outputs") else Section({}, self.cfg.file, sec.key)
+        )
+        for port in renames.names():
+            if port not in block.outputs:
+                raise renames.error(port, f"block {name!r} has no output {port!r}")
+        out_idx = []
+        for port in block.outputs:
+            signal = renames.string(port, f"{name}.{port}")
+            if signal in index:
+                raise renames.error(port, f"signal {signal!r} already has a source")
+            index[signal] = len(index)
+            out_idx.append(index[signal])
+        return Node(name, type_name, block, params_data, axis, tuple(in_idx), tuple(out_idx))
+
+    # ---- the tick -------------------------------------------------------------------------
+    def step(self, inputs: Sequence[float]) -> list[float]:
+        """Run every block once; returns the chain outputs (the same list object each tick)."""
+        s = self.signals
+        for i in range(self.n_inputs):
+            s[i] = inputs[i]
+        perf = time.perf_counter_ns if self.profile else None
+        for fn, in_idx, out_idx, stats in self._plan:
+            if perf is not None:
+                t = perf()
+            r = fn(*[s[i] for i in in_idx])
+            if len(out_idx) == 1:
+                s[out_idx[0]] = r
+            else:
+                for j, i in enumerate(out_idx):
+                    s[i] = r[j]
+            if perf is not None:
+                stats.add(perf() - t)
+        out = self.outputs
+        for j, i in enumerate(self._out_idx):
+            out[j] = s[i]
+        return out
+
+    def reset(self) -> None:
+        for node in self.nodes:
+            node.block.reset()
+        for i in range(len(self.signals)):
+            self.signals[i] = 0.0
+
+    def signal(self, name: str) -> float:
+        return self.signals[self.signal_index[name]]
+
+    def block(self, name: str) -> Any:
+        return self.by_name[name].block
+
+    def blocks_of_type(self, type_name: str) -> list[Any]:
+        return [n.block for n in self.nodes if n.type == type_name]
+
+    def block_timing(self) -> dict[str, dict]:
+        return {n.name: n.stats.summary_us() for n in self.nodes}
+
+    # ---- parameter changes ------------------------------------------------------------------
+    def prepare_parameter(self, block_name: str, param: str, value: Any):
+        """Validate a parameter change now; return a function that applies it atomically.
+
+        The change is checked by building a fresh block with the new parameter set through the
+        same constructor as at load, so the same ranges apply. Raises ValueError naming the
+        block, the parameter and the reason; the live block is untouched until the returned
+        function runs (at a tick boundary).
+        """
+        node = self.by_name.get(block_name)
+        if node is None:
+            raise ValueError(f"unknown block {block_name!r} (blocks: {', '.join(self.by_name)})")
+        tunable = getattr(node.block, "tunable", ())
+        if param not in tunable:
+            allowed = ", ".join(tunable) or "none"
+            raise ValueError(
+                f"block {block_name!r}: parameter {param!r} is not tunable (tunable: {allowed})"
+            )
+        params = Section({**node.params, param: value}, self.cfg.file, f"{block_name}.params")
+        where = Section({}, self.cfg.file, block_name)
+        try:
+            candidate = build_block(node.type, params, node.axis, self.ctx, where)
+        except ConfigError as exc:
+            raise ValueError(f"block {block_name!r}: {exc}") from None
+        new_value = getattr(candidate, param)
+
+        def apply() -> None:
+            setattr(node.block, param, new_value)
+            node.params[param] = value
+
+        return apply

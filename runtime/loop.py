@@ -1,0 +1,164 @@
+"""The control loop: one tick = read inputs, take at most one command, run the chain, write.
+
+The loop owns the chain; other threads reach it only through ``submit``, which puts a command
+in a latest-value slot and returns a ``Reply`` that the loop fills at the next tick boundary.
+A command is validated before it changes anything: a refused command leaves the chain as it
+was. ``safe_state(reason)`` latches: from then on every output is neutral (0) until ``reset``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from control_blocks.path_generator import PathError, TrapezoidalPathGenerator
+from runtime.chain import Chain, ControllerConfig
+from runtime.clock import Clock
+from runtime.recorder import TickRecorder
+from runtime.rt import RtStep, apply_rt, format_report, restore_gc
+from runtime.scheduler import FixedPeriodScheduler
+from runtime.slot import LatestValueSlot, Reply
+
+
+class LoopIO(Protocol):
+    """What the loop needs from the HAL side: chain inputs in, chain outputs (valves) out."""
+
+    def read_inputs(self) -> Sequence[float]: ...
+
+    def write_outputs(self, outputs: Sequence[float]) -> None: ...
+
+
+@dataclass
+class Command:
+    kind: str  # path_start | path_stop | set_param | reset
+    args: dict = field(default_factory=dict)
+    reply: Reply = field(default_factory=Reply)
+
+
+class ControlLoop:
+    def __init__(
+        self,
+        cfg: ControllerConfig,
+        io: LoopIO,
+        clock: Clock,
+        recorder: TickRecorder | None = None,
+        profile: bool = True,
+        on_safe_state: Callable[[str], None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.io = io
+        self.chain = Chain(cfg, profile=profile)
+        self.recorder = recorder
+        self._on_safe_state = on_safe_state
+        self.slot = LatestValueSlot(
+            on_superseded=lambda c: c.reply.set(False, "superseded by a newer command")
+        )
+        self.scheduler = FixedPeriodScheduler(
+            clock,
+            cfg.scheduler.period_ns,
+            cfg.scheduler.overrun_policy,
+            cfg.scheduler.max_consecutive_overruns,
+            on_safe_state=self.safe_state,
+            warmup_ticks=cfg.scheduler.warmup_ticks,
+        )
+        nodes = [n for n in self.chain.nodes if n.type == "path_generator"]
+        self.path_node = nodes[0] if nodes else None
+        self.path: TrapezoidalPathGenerator | None = nodes[0].block if nodes else None
+        self.fault: str | None = None
+        self.k = 0
+        self._neutral = [0.0] * len(cfg.outputs)
+
+    # ---- from other threads ---------------------------------------------------------------
+    def submit(self, kind: str, **args: Any) -> Reply:
+        cmd = Command(kind, args)
+        self.slot.put(cmd)
+        return cmd.reply
+
+    # ---- safety -----------------------------------------------------------------------------
+    def safe_state(self, reason: str) -> None:
+        """Latch the fault: valves neutral from now on, the path forgotten."""
+        if self.fault is None:
+            self.fault = reason
+            if self._on_safe_state is not None:
+                self._on_safe_state(reason)
+        if self.path is not None:
+            self.path.reset()
+        self.io.write_outputs(self._neutral)
+
+    # ---- the tick -----------------------------------------------------------------------------
+    def tick(self, k: int) -> None:
+        self.k = k
+        inputs = self.io.read_inputs()
+        cmd = self.slot.take()
+        if cmd is not None:
+            self._apply(cmd, inputs)
+        outputs = self.chain.step(inputs)
+        if self.fault is not None:
+            outputs = self._neutral
+        self.io.write_outputs(outputs)
+        if self.recorder is not None:
+            self.recorder.record(k, inputs, outputs)
+
+    def run(self, max_ticks: int | None = None) -> None:
+        self.scheduler.run(self.tick, max_ticks)
+
+    def run_realtime(self, max_ticks: int | None = None, report=print) -> list[RtStep]:
+        """Apply the config's RT settings (reported once through ``report``), then run.
+
+        Without permission for a step the loop runs without it; the report says so.
+        """
+        steps = apply_rt(self.cfg.rt)
+        report("RT set-up: " + format_report(steps))
+        try:
+            self.run(max_ticks)
+        finally:
+            restore_gc()
+        return steps
+
+    def _apply(self, cmd: Command, inputs: Sequence[float]) -> None:
+        ok, message, data = apply_command(self, cmd.kind, cmd.args, inputs)
+        if self.recorder is not None:
+            self.recorder.command(self.k, cmd.kind, cmd.args, ok)
+        cmd.reply.set(ok, message, data)
+
+
+def apply_command(
+    loop: ControlLoop, kind: str, args: dict, inputs: Sequence[float]
+) -> tuple[bool, str, dict]:
+    """Validate and apply one command at a tick boundary; nothing changes when it is refused."""
+    path = loop.path
+    if kind == "reset":
+        loop.fault = None
+        loop.scheduler.safe_state_reason = None
+        if path is not None:
+            path.reset()
+        return True, "reset", {}
+    if loop.fault is not None and kind != "set_param":
+        return False, f"refused: in safe state ({loop.fault}); send reset first", {}
+    if kind == "path_start":
+        if path is None:
+            return False, "refused: this chain has no path generator", {}
+        start = None
+        if path.tracking_measured:  # first path since reset: start where the crane is
+            n_in = loop.chain.n_inputs
+            sig = loop.chain.signals
+            start = [inputs[i] if i < n_in else sig[i] for i in loop.path_node.in_idx]
+        try:
+            segments = path.start(args["points"], start=start, speeds=args.get("speeds"))
+        except (PathError, KeyError) as exc:
+            return False, f"refused: {exc}", {}
+        return True, "path started", {"duration_s": sum(s.duration for s in segments)}
+    if kind == "path_stop":
+        if path is None or path.state.value != "running":
+            return False, "refused: no path is running", {}
+        path.stop()
+        return True, "stopping along the ramps", {"stop_s": path.remaining_s}
+    if kind == "set_param":
+        try:
+            apply = loop.chain.prepare_parameter(args["block"], args["param"], args["value"])
+        except (ValueError, KeyError) as exc:
+            return False, f"refused: {exc}", {}
+        apply()
+        return True, f"{args['block']}.{args['param']} = {args['value']!r}", {}
+    return False, f"refused: unknown command {kind!r}", {}

@@ -1,0 +1,160 @@
+"""The control loop: commands at tick boundaries, refusals without state change, safe state,
+deterministic replay and bit-identical simulated runs."""
+
+import numpy as np
+import pytest
+
+from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
+from runtime.chain import load_controller
+from runtime.clock import SimulatedClock
+from runtime.loop import ControlLoop
+from runtime.recorder import TickRecorder
+from runtime.replay import outputs_identical, replay
+from runtime.sim import run_path
+
+AXES = ("slew", "main", "knuckle")
+START = [0.0, 1.30, 1.90]
+PATH = [[0.5, 1.45, 1.75], [0.2, 1.35, 1.85]]
+
+
+class PlantIO:
+    def __init__(self, cfg):
+        self.plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
+        self.written = []
+
+    def read_inputs(self):
+        return self.plant.read()
+
+    def write_outputs(self, outputs):
+        self.written.append(list(outputs))
+        self.plant.step(outputs)
+
+
+@pytest.fixture
+def cfg(path_cfg_file):
+    return load_controller(path_cfg_file)
+
+
+def make_loop(cfg, recorder=None):
+    io = PlantIO(cfg)
+    return ControlLoop(cfg, io, SimulatedClock(), recorder=recorder), io
+
+
+def test_command_takes_effect_at_the_next_tick_boundary(cfg):
+    loop, _ = make_loop(cfg)
+    loop.run(max_ticks=5)
+    reply = loop.submit("path_start", points=PATH)
+    assert not reply.done and loop.path.state.value == "idle"
+    loop.tick(5)
+    assert reply.ok and reply.done, reply.message
+    assert loop.path.state.value == "running"
+    assert reply.data["duration_s"] > 0
+
+
+@pytest.mark.parametrize(
+    "kind, args, message",
+    [
+        ("path_start", {"points": [[0.5, 2.5, 1.75]]}, "main = 2.5 is above its limit"),
+        ("path_stop", {}, "no path is running"),
+        ("set_param", {"block": "pff_main", "param": "kp", "value": -1}, "'kp' must be in"),
+        ("jump", {}, "unknown command 'jump'"),
+    ],
+)
+def test_bad_command_is_refused_without_a_state_change(cfg, kind, args, message):
+    loop, _ = make_loop(cfg)
+    loop.run(max_ticks=3)
+    before = (loop.path.state, loop.path.tracking_measured, loop.chain.block("pff_main").kp)
+    reply = loop.submit(kind, **args)
+    loop.tick(3)
+    assert not reply.ok and message in reply.message
+    assert (loop.path.state, loop.path.tracking_measured, loop.chain.block("pff_main").kp) == before
+
+
+def test_start_while_running_is_refused_and_the_path_goes_on(cfg):
+    loop, _ = make_loop(cfg)
+    loop.submit("path_start", points=PATH)
+    loop.run(max_ticks=50)
+    progress = loop.path.progress
+    reply = loop.submit("path_start", points=PATH)
+    loop.tick(50)
+    assert not reply.ok and "while running" in reply.message
+    assert loop.path.progress > progress
+
+
+def test_newer_command_supersedes_one_not_yet_taken(cfg):
+    loop, _ = make_loop(cfg)
+    first = loop.submit("path_start", points=PATH)
+    second = loop.submit("path_start", points=PATH[:1])
+    assert first.done and not first.ok and "superseded" in first.message
+    loop.tick(0)
+    assert second.ok
+
+
+def test_safe_state_puts_every_output_to_neutral_and_latches(cfg):
+    loop, io = make_loop(cfg)
+    loop.submit("path_start", points=PATH)
+    loop.run(max_ticks=300)
+    assert any(abs(u) > 0.1 for u in io.written[-1])
+    loop.safe_state("sensor x_main stale")
+    assert io.written[-1] == [0.0, 0.0, 0.0]  # at once, not at the next tick
+    loop.tick(300)
+    assert io.written[-1] == [0.0, 0.0, 0.0]
+    refused = loop.submit("path_start", points=PATH)
+    loop.tick(301)
+    assert not refused.ok and "safe state" in refused.message
+    reset = loop.submit("reset")
+    loop.tick(302)
+    assert reset.ok and loop.fault is None
+
+
+def test_consecutive_overruns_reach_the_safe_state(cfg):
+    loop, io = make_loop(cfg)
+    clock = loop.scheduler.clock
+    loop.submit("path_start", points=PATH)
+    inner = loop.tick
+
+    def slow_tick(k):
+        inner(k)
+        if k >= 200:
+            clock.advance(12_000_000)  # every tick from 200 on takes 12 ms
+
+    loop.scheduler.run(slow_tick, max_ticks=220)
+    assert loop.fault is not None and "consecutive overruns" in loop.fault
+    assert io.written[-1] == [0.0, 0.0, 0.0]
+
+
+def test_replay_reproduces_recorded_outputs_exactly(cfg):
+    rec = TickRecorder(3, 3)
+    loop, _ = make_loop(cfg, recorder=rec)
+    plan = {
+        0: ("path_start", {"points": PATH}),
+        1500: ("set_param", {"block": "pff_knuckle", "param": "kp", "value": 12.0}),
+        1700: ("path_stop", {}),
+    }
+
+    def tick(k):
+        if k in plan:
+            kind, args = plan[k]
+            loop.submit(kind, **args)
+        loop.tick(k)
+
+    loop.scheduler.run(tick, max_ticks=2500)
+    assert [c.kind for c in rec.commands] == ["path_start", "set_param", "path_stop"]
+    assert all(c.ok for c in rec.commands)
+    again = replay(cfg, rec)
+    assert rec.count == again.count == 2500
+    assert outputs_identical(rec, again)
+    assert np.any(rec.rows()[2] != 0.0)
+    # and a replay with one input perturbed does differ: the comparison can fail
+    rec.inputs[100, 1] += 1e-3
+    assert not outputs_identical(rec, replay(cfg, rec))
+
+
+def test_two_simulated_runs_are_bit_identical(cfg):
+    def once():
+        plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
+        return run_path(cfg, plant, PATH)
+
+    a, b = once(), once()
+    assert a.duration_s > 20
+    assert np.array_equal(a.signals, b.signals)
