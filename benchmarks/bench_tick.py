@@ -42,7 +42,8 @@ def main() -> None:
     ticks = int(sys.argv[1]) if len(sys.argv) > 1 else 30_000
     cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
     period_us = cfg.scheduler.period_ns / 1e3
-    print(f"machine: {platform.machine()}, {platform.processor() or '?'}, Python {platform.python_version()}")
+    machine = f"{platform.machine()}, {platform.processor() or '?'}"
+    print(f"machine: {machine}, Python {platform.python_version()}")
     print(f"chain {cfg.name}: {ticks} ticks, period {period_us / 1e3:g} ms\n")
 
     gc.collect()
@@ -63,7 +64,8 @@ def main() -> None:
     print("\nper block (with per-block timing on)")
     print(f"  {'block':<18}{'median us':>10}{'p99 us':>9}{'% period p99':>14}")
     for name, s in chain.block_timing().items():
-        print(f"  {name:<18}{s['p50_us']:>10.2f}{s['p99_us']:>9.2f}{100 * s['p99_us'] / period_us:>13.3f}%")
+        share = 100 * s["p99_us"] / period_us
+        print(f"  {name:<18}{s['p50_us']:>10.2f}{s['p99_us']:>9.2f}{share:>13.3f}%")
 
 
 if __name__ == "__main__":

@@ -29,12 +29,11 @@ def main() -> int:
     print("plant: ideal valve-driven actuators (deadband + spool lag, no hydraulics);")
     print("       the physical HMF 2020K4 emulator replaces it when it lands.")
     print(f"simulated {result.duration_s:.1f} s in lockstep, overruns {result.overruns}")
-    print(f"{'actuator':<10}{'max |e|':>12}{'rms e':>12}{'peak |u|':>10}")
+    print(f"{'actuator':<10}{'unit':<6}{'max |e|':>10}{'rms e':>10}{'peak |u|':>10}")
     for a in axes:
-        unit = cfg.crane.actuators[a].unit
         s = summary[a]
         print(
-            f"{a:<10}{s['max_abs_error']:>10.4f} {unit:<1}{s['rms_error']:>10.4f} {unit:<1}"
-            f"{s['peak_abs_u']:>10.3f}"
+            f"{a:<10}{cfg.crane.actuators[a].unit:<6}{s['max_abs_error']:>10.4f}"
+            f"{s['rms_error']:>10.4f}{s['peak_abs_u']:>10.3f}"
         )
     return 0 if result.fault is None else 1

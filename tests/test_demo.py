@@ -1,0 +1,33 @@
+"""The main job end to end: `crane demo` runs the path and prints its summary."""
+
+import subprocess
+import sys
+
+from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
+from runtime.chain import load_controller
+from runtime.sim import run_path, tracking_summary
+
+
+def test_crane_demo_command_runs_and_prints_the_table():
+    proc = subprocess.run(
+        [sys.executable, "-m", "runtime.cli", "demo"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    for word in ("slew", "main", "knuckle", "max |e|", "overruns 0"):
+        assert word in proc.stdout
+
+
+def test_path_tracking_on_ideal_actuators_is_tight_and_peaks_near_u_threshold(path_cfg_file):
+    """With exact feedforward gains the error is set by the deadband and spool lag only."""
+    cfg = load_controller(path_cfg_file)
+    axes = ("slew", "main", "knuckle")
+    start = [0.0, 1.30, 1.90]
+    plant = IdealActuators(ideal_axes_from_crane(cfg.crane, axes), cfg.ts, start)
+    res = run_path(cfg, plant, [[1.0, 1.30, 1.90], [0.0, 1.60, 1.50]])
+    s = tracking_summary(res, axes)
+    assert s["slew"]["max_abs_error"] < 0.04 and s["main"]["max_abs_error"] < 0.01
+    # slew alone in segment 1 runs at u_threshold vmax: the command before the deadband is
+    # 0.8 vmax kff = 0.8 * 0.1 * 8.84 = 0.707, plus a small feedback part
+    slew = cfg.crane.actuators["slew"]
+    expected = 0.8 * slew.vmax_out * slew.kff_out
+    assert abs(res["pff_slew.u"].max() - expected) < 0.02
