@@ -5,47 +5,8 @@ from __future__ import annotations
 from control_blocks.validation import check_range
 
 
-class DeadbandCompensation:
-    """Discontinuous deadband compensation, Paper A Eq. 34 (also Paper C Eq. 62).
-
-    u_hat = u+ + (1 - u+) u   if u >  u~
-            u- + (1 + u-) u   if u < -u~
-            0                 otherwise
-
-    ``u_out`` is the out-stroke deadband u+ in [0, 1), ``u_in`` the in-stroke deadband u- in
-    (-1, 0], ``transition`` the small desired deadband u~ that lets the valve stay closed.
-    Stateless: ``reset()`` does nothing and exists for the block interface.
-    """
-
-    inputs = ("u",)
-    outputs = ("u",)
-    tunable = ("u_out", "u_in", "transition")
-
-    def __init__(self, u_out: float, u_in: float, transition: float = 0.01) -> None:
-        self.u_out = check_range("u_out", u_out, 0.0, 1.0, hi_open=True)
-        self.u_in = check_range("u_in", u_in, -1.0, 0.0, lo_open=True)
-        self.transition = check_range("transition", transition, 0.0, 0.5, hi_open=True)
-
-    def reset(self) -> None:
-        pass
-
-    def step(self, u: float) -> float:
-        if u > self.transition:
-            return self.u_out + (1.0 - self.u_out) * u
-        if u < -self.transition:
-            return self.u_in + (1.0 + self.u_in) * u
-        return 0.0
-
-
-class ContinuousDeadbandCompensation:
-    """Continuous deadband compensation with a transition region, Paper E Eq. 82, Paper F Eq. 66.
-
-    u_hat = min(u+ + (1 - u+) u, (u+ / u~) u)       if u > 0
-            max(u- + (1 + u-) u, (-u- / u~) u)      otherwise
-
-    Near u = 0 the output ramps linearly from 0 to the deadband edge (reached at |u| = u~), so
-    the spool command has no jump at u = 0; with u- < 0 the in-stroke ramp slope -u-/u~ is > 0.
-    """
+class _PerDirectionDeadband:
+    """Parameters shared by both forms: out-stroke u+, in-stroke u-, transition u~."""
 
     inputs = ("u",)
     outputs = ("u",)
@@ -58,6 +19,37 @@ class ContinuousDeadbandCompensation:
 
     def reset(self) -> None:
         pass
+
+
+class DeadbandCompensation(_PerDirectionDeadband):
+    """Discontinuous deadband compensation, Paper A Eq. 34 (also Paper C Eq. 62).
+
+    u_hat = u+ + (1 - u+) u   if u >  u~
+            u- + (1 + u-) u   if u < -u~
+            0                 otherwise
+
+    ``u_out`` is the out-stroke deadband u+ in [0, 1), ``u_in`` the in-stroke deadband u- in
+    (-1, 0], ``transition`` the small desired deadband u~ that lets the valve stay closed.
+    Stateless: ``reset()`` does nothing and exists for the block interface.
+    """
+
+    def step(self, u: float) -> float:
+        if u > self.transition:
+            return self.u_out + (1.0 - self.u_out) * u
+        if u < -self.transition:
+            return self.u_in + (1.0 + self.u_in) * u
+        return 0.0
+
+
+class ContinuousDeadbandCompensation(_PerDirectionDeadband):
+    """Continuous deadband compensation with a transition region, Paper E Eq. 82, Paper F Eq. 66.
+
+    u_hat = min(u+ + (1 - u+) u, (u+ / u~) u)       if u > 0
+            max(u- + (1 + u-) u, (-u- / u~) u)      otherwise
+
+    Near u = 0 the output ramps linearly from 0 to the deadband edge (reached at |u| = u~), so
+    the spool command has no jump at u = 0; with u- < 0 the in-stroke ramp slope -u-/u~ is > 0.
+    """
 
     def step(self, u: float) -> float:
         if u > 0.0:

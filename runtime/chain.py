@@ -171,6 +171,8 @@ class Chain:
     def __init__(self, cfg: ControllerConfig, profile: bool = True) -> None:
         self.cfg = cfg
         self.profile = profile
+        self.ticks = 0
+        self._warmup = cfg.scheduler.warmup_ticks  # per-block timing starts after warm-up
         self.ctx = BuildContext(ts=cfg.ts, crane=cfg.crane)
         index: dict[str, int] = {}
         for name in cfg.inputs:
@@ -243,7 +245,8 @@ class Chain:
         s = self.signals
         for i in range(self.n_inputs):
             s[i] = inputs[i]
-        perf = time.perf_counter_ns if self.profile else None
+        self.ticks += 1
+        perf = time.perf_counter_ns if self.profile and self.ticks > self._warmup else None
         for fn, in_idx, out_idx, stats in self._plan:
             if perf is not None:
                 t = perf()

@@ -128,3 +128,14 @@ def test_parameter_change_is_validated_and_applied_only_when_asked(path_cfg_file
     assert chain.block("pff_main").kp == 4.72  # nothing changes until the tick boundary
     apply()
     assert chain.block("pff_main").kp == 6.0
+
+
+def test_per_block_timing_excludes_warm_up(path_cfg_file):
+    cfg = load_controller(path_cfg_file)
+    chain = Chain(cfg, profile=True)
+    for _ in range(cfg.scheduler.warmup_ticks + 50):
+        chain.step([0.0, 1.3, 1.9])
+    timing = chain.block_timing()
+    assert set(timing) == {n.name for n in chain.nodes}
+    assert all(t["count"] == 50 for t in timing.values())
+    assert all(t["max_us"] >= t["p99_us"] >= t["p50_us"] > 0 for t in timing.values())

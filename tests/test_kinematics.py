@@ -65,7 +65,7 @@ def test_exact_inverse_actuator_kinematics_round_trip(geometry, joint):
 
 
 # Bound on the seed's Table 2.5 polynomial against the exact inverse over each stroke, as
-# measured: main 0.29 mm, knuckle 0.80 mm (stroke ranges of config/crane_hmf2020k4.yaml).
+# measured: main 0.29 mm, knuckle 0.65 mm (stroke ranges of config/crane_hmf2020k4.yaml).
 POLY_BOUND_M = {"main": 0.5e-3, "knuckle": 1.0e-3}
 
 
