@@ -1,0 +1,129 @@
+# Plant emulator of the HMF 2020K4 loader crane (../shared/design/PLANT_MODEL.md).
+# Geometry and strokes come from the crane file, so the emulator and the controller agree on
+# the crane; the emulator evaluates that geometry exactly (no polynomial fits). Every value the
+# seed does not give is marked "assumption:" with the reason. SI units throughout; pressures in
+# Pa (gauge), flows in m^3/s unless a key says l/min.
+crane: crane_hmf2020k4.yaml
+
+numerics:
+  step_s: 0.0002            # fixed sub-step h (PLANT_MODEL.md default, 50 per 10 ms tick)
+  tick_s: 0.01
+  stability_factor: 0.3     # refuse to run unless h <= factor / omega_max (stiffest oil mode)
+
+oil:
+  bulk_modulus: 1.0e9       # effective, with hoses (Paper D uses 1e9 Pa)
+  tank_pressure: 0.0
+  min_pressure: -0.8e5      # gauge; chambers clamp here (cavitation / anti-cavitation valves)
+  laminar_dp: 2.0e5         # orifice laminar region 2 bar (PLANT_MODEL.md: 1-5 bar)
+
+supply:
+  mode: load_sensing        # load_sensing | constant_pressure
+  ls_margin: 20.0e5         # assumption: typical LS margin, above p_set = 10 bar
+  standby_pressure: 20.0e5  # assumption
+  constant_pressure: 200.0e5
+  relief_pressure: 250.0e5  # assumption
+  max_flow_lpm: 120.0       # assumption: pump flow limit; demands above it are scaled down
+
+# One entry per hydraulic actuator. areas: piston side a, rod side b (m^2).
+cylinders:
+  slew:
+    # Paper E Table 1: 0.125 m, area ratio 1, pinion radius 0.105 m. The seed's kff of
+    # 8.84 s/rad (Paper E Table 4) and 25 l/min do not agree with that area and radius;
+    # assumption: keep area, radius and kff, and take the flow at full spool as
+    # A r / kff = 8.77 l/min (so the emulator's own kff is 8.84 s/rad).
+    area_a: 0.0123
+    area_b: 0.0123
+    qmax_lpm: 8.767
+    deadband_out: 0.22          # Paper E Table 6
+    deadband_in: -0.26
+    cbv: double
+    cbv_crack: [120.0e5, 120.0e5]   # assumption: above any slew acceleration pressure
+    dead_volume: [0.0008, 0.0008]   # assumption: 0.8 l per side incl. hoses
+    viscous: 20.0e3             # N s/m at the rack; assumption
+    coulomb: 1.0e3              # N; assumption
+  main:
+    area_a: 0.020106            # D 0.160 / d 0.100 (Paper C Table 1)
+    area_b: 0.012252
+    qmax_lpm: 40.0
+    deadband_out: 0.24          # Paper A Table 5
+    deadband_in: -0.22
+    cbv: single                 # Paper A sec. 2: single CBV on main, on the load-holding side a
+    cbv_crack: [220.0e5, 0.0]   # assumption: 1.7x the largest static load pressure (~128 bar)
+    dead_volume: [0.001, 0.001]
+    viscous: 150.0e3            # Paper D Table 6 (estimated on the HMF 2020K4)
+    coulomb: 4.0e3
+  knuckle:
+    area_a: 0.017671            # D 0.150 / d 0.100 (Paper B Table 1)
+    area_b: 0.009817
+    qmax_lpm: 40.0
+    deadband_out: 0.21          # Paper A Table 5
+    deadband_in: -0.31
+    cbv: double
+    cbv_crack: [200.0e5, 150.0e5]   # assumption
+    dead_volume: [0.001, 0.001]
+    viscous: 150.0e3
+    coulomb: 4.0e3
+  telescope:
+    # assumption: the four telescopic cylinders (Paper F Table 5) as one equivalent cylinder;
+    # a = the out-stroke area of the recirculating circuit, pi/4 Do,m^2 (kff 3.33 s/m as in
+    # Paper F Table 7), b = the mean annulus pi/4 (Di,o^2 - Do,m^2) (kff 2.5 s/m).
+    area_a: 0.00222
+    area_b: 0.00167
+    qmax_lpm: 40.0
+    deadband_out: 0.33          # Paper F Table 6
+    deadband_in: -0.33
+    cbv: single
+    cbv_crack: [150.0e5, 0.0]   # assumption
+    dead_volume: [0.0015, 0.0015]
+    viscous: 2.0e3              # Paper F sec. 5 (inner cylinder)
+    coulomb: 10.0e3
+
+valves:
+  spool_time_constant: 0.04     # s; assumption: ~4 Hz proportional valve
+  pressure_setting: 10.0e5      # p_set across the spool (Paper A sec. 3)
+  meter_out_ratio: 1.5          # assumption: meter-out area 1.5x meter-in
+  cbv_full_open_dp: 10.0e5      # Paper A sec. 3
+  cbv_pilot_ratio: 4.0          # Paper F sec. 5 (telescope), assumption for the others
+  cbv_rated_flow_lpm: 70.0      # at the full-open pressure difference; Paper F sec. 5
+  cbv_time_constant: 0.01       # assumption
+  smoothing_velocity: 0.001     # m/s, Coulomb friction tanh smoothing (Paper D Table 6)
+
+bodies:
+  slew_column_inertia: 400.0    # kg m^2 about the slew axis; assumption
+  main_boom: {mass: 700.0, com: [1.2, 0.035], inertia: 342.0}  # Paper A sec. 3: 700 kg,
+      # 1350 kg m^2 about the hinge = 342 about a centre of mass at mid-length
+  # Paper B Table 2: knuckle boom with telescopes 851.972 kg, I ~ 573 kg m^2 about its centre
+  # of mass. assumption: split into the housing (500 kg) and the telescope set (352 kg).
+  knuckle_boom: {mass: 500.0, com: [1.2, -0.05], inertia: 336.0}
+  telescope: {mass: 352.0, com_at_zero: -0.6, com_per_extension: 0.5, inertia: 237.0}
+
+flexibility:
+  # Rotational spring-damper between knuckle boom and telescope (Paper F sec. 6, Fig. 22).
+  pivot_from_knuckle_joint: 0.0   # m along the knuckle boom; assumption (see README)
+  stiffness: 1.5e6                # N m/rad; calibrated so the tip frequency follows Eq. 3.57
+  damping_ratio: 0.03             # assumption: light structural damping
+
+payload:
+  mass: 62.5                # Paper C/E: 62.5 kg on a 2 m wire
+  wire_length: 2.0
+  winch_max_rate: 0.2       # m/s at full winch command; assumption
+  winch_time_constant: 0.1  # s; assumption
+  air_damping: 0.0          # 1/s on the swing rates; assumption: none
+
+end_stops:
+  omega_h: 0.4              # stop stiffness chosen so omega_stop * h = 0.4 (<= 0.5)
+  damping_ratio: 0.5
+
+sensors:
+  seed: 7
+  stroke_resolution: 1.0e-5      # m (Temposonics-like)
+  stroke_noise: 2.0e-5           # m, 1 sigma
+  slew_resolution: 1.0e-4        # rad
+  slew_noise: 1.0e-4
+  pressure_resolution: 1.0e4     # Pa = 0.1 bar
+  pressure_noise: 2.0e4
+  imu_resolution: 1.0e-4         # rad
+  imu_noise: 5.0e-4
+  imu_drift_rate: 2.0e-4         # rad/s random-walk scale; the seed saw drift to ~0.02 rad
+  imu_drift_limit: 0.02
+  wire_resolution: 1.0e-3

@@ -1,0 +1,709 @@
+"""The emulator's compiled kernel: all sub-steps of one controller tick in one call.
+
+Physics (../shared/design/PLANT_MODEL.md):
+- rigid bodies in generalised coordinates q = (theta_s, x_m, x_k, phi, x_t): slew column,
+  main boom, knuckle boom, telescope (on a rotational spring-damper phi at the knuckle boom,
+  Paper F Fig. 22); the cylinder lengths are coordinates, so a cylinder force is directly its
+  generalised force and the joint angles follow from the exact linkage geometry
+  (Eq. 2.47-2.60). M(q) qdd + h(q, qd) = Q: Lagrange's equations with the slew inertia
+  depending on the boom pose, centrifugal and Coriolis terms included;
+- a 3D spherical pendulum (alpha, beta, Lw) from the tip, Eq. 2.101-2.117, its wire tension
+  acting back on the tip; the payload's mass along the wire enters M so the coupling is exact;
+- per cylinder: spool with first-order lag and overlap (deadband), pressure compensator
+  (Eq. 2.1-2.5, flow Qmax u while the supply allows, less when it does not), counterbalance
+  valves with pilot-assisted opening and a lag (Eq. 2.6-2.7), chamber pressures with oil
+  compressibility and dead volumes, viscous + smoothed Coulomb friction (Eq. 3.50-3.51), stiff
+  end stops;
+- a load-sensing pump (highest load pressure + margin, relief, flow limit) or a constant
+  pressure supply.
+
+Numerics: fixed step h; symplectic Euler for the mechanics, exact first-order-lag updates for
+spools and CBV poppets, pressures linearly implicit in the orifice flow
+p+ = p + h (beta/V)(Q(p) - A v+) / (1 - h (beta/V) dQ/dp), dQ/dp <= 0.
+
+The code runs compiled with numba or, unchanged, as plain Python (NUMBA_DISABLE_JIT=1, or
+numba missing). All arrays are preallocated by the caller; nothing allocates per sub-step.
+"""
+
+from __future__ import annotations
+
+import math
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - the same code runs as plain Python
+
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+from plant_emulator.layout import (
+    C_CBVA,
+    C_CBVB,
+    C_PA,
+    C_PB,
+    C_SPOOL,
+    CYL_STRIDE,
+    K_AREA_A,
+    K_AREA_B,
+    K_C_STOP,
+    K_CBV_MODE,
+    K_COULOMB,
+    K_CRACK_A,
+    K_CRACK_B,
+    K_DB_IN,
+    K_DB_OUT,
+    K_K_STOP,
+    K_QMAX,
+    K_V0A,
+    K_V0B,
+    K_VISCOUS,
+    K_X_MAX,
+    K_X_MIN,
+    N_CYL,
+    O_CYL_FORCE,
+    O_CYL_V,
+    O_FLOW,
+    O_PAYLOAD,
+    O_POWER,
+    O_SUPPLY_P,
+    O_TENSION,
+    O_TIP,
+    O_TIP_VEL,
+    P_AIR_DAMPING,
+    P_BETA,
+    P_C_FLEX,
+    P_C_TEL0,
+    P_C_TEL_GAMMA,
+    P_CYL,
+    P_DP_CBV,
+    P_DP_LAM,
+    P_FLEX_PIVOT,
+    P_FRICTION_ON,
+    P_GRAVITY,
+    P_I_KNUCKLE,
+    P_I_MAIN,
+    P_I_TEL,
+    P_J_COL,
+    P_K_FLEX,
+    P_K_METER_OUT,
+    P_KA,
+    P_L1,
+    P_L2,
+    P_L3,
+    P_L4,
+    P_L5,
+    P_L6,
+    P_LS_MARGIN,
+    P_M_KNUCKLE,
+    P_M_MAIN,
+    P_M_PAY,
+    P_M_TEL,
+    P_MA,
+    P_P_CONST,
+    P_P_MIN,
+    P_P_RELIEF,
+    P_P_SET,
+    P_P_TANK,
+    P_PINION,
+    P_PSI,
+    P_Q_CBV,
+    P_Q_PUMP,
+    P_RK_KNUCKLE,
+    P_RM_MAIN,
+    P_STANDBY,
+    P_SUPPLY_MODE,
+    P_TAU_CBV,
+    P_TAU_SPOOL,
+    P_V_SMOOTH,
+    P_WINCH_RATE,
+    P_WINCH_TAU,
+    P_ZK_KNUCKLE,
+    P_ZM_MAIN,
+    PCYL_STRIDE,
+    S_ALPHA,
+    S_BETA,
+    S_CYL,
+    S_DALPHA,
+    S_DBETA,
+    S_DLW,
+    S_E_FRICTION,
+    S_E_SUPPLY,
+    S_LW,
+    S_Q,
+    S_TIME,
+    S_V,
+    U_FORCE,
+    U_SLOW,
+    U_STUCK,
+    U_SUPPLY_OK,
+    U_VALVE,
+    U_WINCH,
+)
+
+# work-array layout (wk): what dynamics() leaves for the rest of the sub-step
+W_ALPHA_DD = 0
+W_BETA_DD = 1
+W_LW_DD = 2
+W_CYL_V = 3  # 4 piston velocities
+W_CYL_X = 7  # 4 piston positions (slew: rack travel)
+W_FRICTION_POWER = 11
+W_LAG_SPOOL = 12  # 4 per-tick factors exp(-h / tau_spool)
+W_LAG_CBV = 16  # 1 - exp(-h / tau_cbv)
+W_Z_BODIES = 17  # heights of the main boom, knuckle boom and telescope centres of mass
+W_FLOWS = 20  # 8 chamber flows, then their 8 pressure derivatives
+N_WORK = 36
+
+_FD = 1e-6  # step of the central difference for d2theta/dx2
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def linkage(x, p, i0):
+    """theta(x) and dtheta/dx of a cylinder linkage, Eq. 2.47-2.53 / 2.54-2.60 (exact).
+
+    Same formulas as control_blocks.kinematics.Linkage, with theta_c = theta_a - theta_b
+    expanded by the angle-difference identities so that only two arccosines remain.
+    """
+    a, b, c, d, f, g, off = p[i0], p[i0 + 1], p[i0 + 2], p[i0 + 3], p[i0 + 4], p[i0 + 5], p[i0 + 6]
+    cta = (a * a + c * c - b * b) / (2.0 * a * c)  # cos theta_a, Eq. 2.47
+    sta = math.sqrt(1.0 - cta * cta)
+    zb = min(max((a * a + d * d - x * x) / (2.0 * a * d), -1.0), 1.0)  # cos theta_b, Eq. 2.48
+    stb = math.sqrt(max(1.0 - zb * zb, 1e-12))
+    ctc = cta * zb + sta * stb  # cos(theta_a - theta_b), Eq. 2.49
+    stc = sta * zb - cta * stb
+    le = math.sqrt(c * c + d * d - 2.0 * c * d * ctc)  # Eq. 2.50
+    zd = min(max((le * le + g * g - f * f) / (2.0 * le * g), -1.0), 1.0)  # Eq. 2.51
+    ze = min(max((b * b + le * le - x * x) / (2.0 * b * le), -1.0), 1.0)  # Eq. 2.52
+    theta = math.acos(zd) + math.acos(ze) - off  # Eq. 2.53
+    dtb = x / (a * d * stb)
+    dle = -c * d * stc * dtb / le
+    dzd = (le * le - g * g + f * f) / (2.0 * le * le * g) * dle
+    dze = (le * le - b * b + x * x) / (2.0 * b * le * le) * dle - x / (b * le)
+    dtheta = -dzd / math.sqrt(max(1.0 - zd * zd, 1e-12)) - dze / math.sqrt(
+        max(1.0 - ze * ze, 1e-12)
+    )
+    return theta, dtheta
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def linkage2(x, p, i0):
+    """theta, dtheta/dx and d2theta/dx2 (the last by a forward difference of the first; it
+    only enters the velocity-product term dd theta * x_dot^2, tiny at cylinder speeds)."""
+    theta, d1 = linkage(x, p, i0)
+    _, dp = linkage(x + _FD, p, i0)
+    return theta, d1, (dp - d1) / _FD
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ang, M, hvec, dm00, q_grav, g):
+    """Add one rigid body's terms to M, the velocity-product force and gravity."""
+    for i in range(1, 5):
+        for j in range(1, 5):
+            M[i, j] += m * (jr[k, i] * jr[k, j] + jz[k, i] * jz[k, j]) + inertia * ja[k, i] * ja[k, j]
+        hvec[i] += m * (jr[k, i] * ar + jz[k, i] * az) + inertia * ja[k, i] * aa
+        dm00[i] += 2.0 * m * r * jr[k, i] - 2.0 * inertia * math.cos(ang) * math.sin(ang) * ja[k, i]
+        q_grav[i] -= m * g * jz[k, i]
+    ca = math.cos(ang)
+    M[0, 0] += m * r * r + inertia * ca * ca
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _on_telescope(
+    row, along, slide, l6, c3, s3, er, ez, jer1, jez1, jer2, jez2, d1, dk, ar_e, az_e, avp3,
+    ad3, vt, jr, jz,
+):
+    """A point of the telescope at ``along`` (moving ``slide`` per metre of x_t) from pivot E:
+    fills its Jacobian row, returns its position and velocity-product acceleration."""
+    wr = along * c3 + l6 * s3
+    wz = along * s3 - l6 * c3
+    jr[row, 1] = jer1 - wz * d1
+    jz[row, 1] = jez1 + wr * d1
+    jr[row, 2] = jer2 - wz * dk
+    jz[row, 2] = jez2 + wr * dk
+    jr[row, 3] = -wz
+    jz[row, 3] = wr
+    jr[row, 4] = slide * c3
+    jz[row, 4] = slide * s3
+    acc_r = ar_e - avp3 * wz - ad3 * ad3 * wr - 2.0 * ad3 * slide * vt * s3
+    acc_z = az_e + avp3 * wr - ad3 * ad3 * wz + 2.0 * ad3 * slide * vt * c3
+    return er + wr, ez + wz, acc_r, acc_z
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _solve_spd(M, b, x, n):
+    """Solve M x = b for a symmetric positive definite M (Cholesky in place)."""
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= M[j, k] * M[j, k]
+        M[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            s = M[i, j]
+            for k in range(j):
+                s -= M[i, k] * M[j, k]
+            M[i, j] = s / M[j, j]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= M[i, k] * x[k]
+        x[i] = s / M[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= M[k, i] * x[k]
+        x[i] = s / M[i, i]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """Generalised accelerations qdd (and the payload's) at state y; fills wk and out.
+
+    ``h_imp`` > 0 makes the damping terms (cylinder friction, flex damper) linearly implicit
+    over a step of that length: (M + h_imp C) qdd = Q, with C = -dQ/dqdot >= 0. The smoothed
+    Coulomb friction is far too stiff near zero velocity for an explicit step (Fc / x0 on a
+    few hundred kilograms); 0 gives the continuous-time accelerations.
+    """
+    g = P[P_GRAVITY]
+    ths, xm, xk, phi, xt = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3], y[S_Q + 4]
+    ws, vm, vk, vphi, vt = y[S_V], y[S_V + 1], y[S_V + 2], y[S_V + 3], y[S_V + 4]
+    a1, d1, dd1 = linkage2(xm, P, P_MA)
+    tk, dk, ddk = linkage2(xk, P, P_KA)
+    a2 = a1 + tk
+    a3 = a2 + phi
+    ad1 = d1 * vm
+    ad2 = ad1 + dk * vk
+    ad3 = ad2 + vphi
+    avp1 = dd1 * vm * vm
+    avp2 = avp1 + ddk * vk * vk
+    avp3 = avp2
+    c1, s1 = math.cos(a1), math.sin(a1)
+    c2, s2 = math.cos(a2), math.sin(a2)
+    c3, s3 = math.cos(a3), math.sin(a3)
+    for i in range(5):
+        rhs[i] = 0.0
+        hvec[i] = 0.0
+        dm00[i] = 0.0
+        qdd[i] = 0.0
+        for j in range(5):
+            M[i, j] = 0.0
+        for k in range(5):
+            jr[k, i] = 0.0
+            jz[k, i] = 0.0
+            ja[k, i] = 0.0
+    # angular Jacobians (row k = body; columns = q); bodies: 0 main, 1 knuckle, 2 telescope,
+    # 3 knuckle joint K (point), 4 tip (point)
+    ja[0, 1] = d1
+    ja[1, 1] = d1
+    ja[1, 2] = dk
+    ja[2, 1] = d1
+    ja[2, 2] = dk
+    ja[2, 3] = 1.0
+    # main boom centre of mass: w = R(a1) (rm, zm); dP/dq = ja * perp(w)
+    wr = P[P_RM_MAIN] * c1 - P[P_ZM_MAIN] * s1
+    wz = P[P_RM_MAIN] * s1 + P[P_ZM_MAIN] * c1
+    hr, hz = -P[P_L1], P[P_L2]
+    r_m, z_m = hr + wr, hz + wz
+    jr[0, 1] = -wz * d1
+    jz[0, 1] = wr * d1
+    ar_m = -avp1 * wz - ad1 * ad1 * wr
+    az_m = avp1 * wr - ad1 * ad1 * wz
+    # knuckle joint K = H + R(a1) (l3, l4)
+    kr_ = P[P_L3] * c1 - P[P_L4] * s1
+    kz_ = P[P_L3] * s1 + P[P_L4] * c1
+    r_k, z_k = hr + kr_, hz + kz_
+    jr[3, 1] = -kz_ * d1
+    jz[3, 1] = kr_ * d1
+    ar_kj = -avp1 * kz_ - ad1 * ad1 * kr_
+    az_kj = avp1 * kr_ - ad1 * ad1 * kz_
+    # knuckle boom centre of mass: K + R(a2) (rk, zk)
+    wr = P[P_RK_KNUCKLE] * c2 - P[P_ZK_KNUCKLE] * s2
+    wz = P[P_RK_KNUCKLE] * s2 + P[P_ZK_KNUCKLE] * c2
+    r_kb, z_kb = r_k + wr, z_k + wz
+    for i in range(1, 5):
+        jr[1, i] = jr[3, i] - wz * ja[1, i]
+        jz[1, i] = jz[3, i] + wr * ja[1, i]
+    ar_kb = ar_kj - avp2 * wz - ad2 * ad2 * wr
+    az_kb = az_kj + avp2 * wr - ad2 * ad2 * wz
+    # flex pivot E = K + R(a2) (sE, 0)
+    se = P[P_FLEX_PIVOT]
+    er, ez = r_k + se * c2, z_k + se * s2
+    jer1 = jr[3, 1] - se * s2 * d1
+    jez1 = jz[3, 1] + se * c2 * d1
+    jer2 = -se * s2 * dk
+    jez2 = se * c2 * dk
+    ar_e = ar_kj - avp2 * se * s2 - ad2 * ad2 * se * c2
+    az_e = az_kj + avp2 * se * c2 - ad2 * ad2 * se * s2
+    # telescope centre of mass: E + R(a3) (c0 + gamma xt, -l6); tip: E + R(a3) (l5 - sE + xt, -l6)
+    gam = P[P_C_TEL_GAMMA]
+    r_t, z_t, ar_t, az_t = _on_telescope(
+        2, P[P_C_TEL0] + gam * xt, gam, P[P_L6], c3, s3, er, ez, jer1, jez1, jer2, jez2,
+        d1, dk, ar_e, az_e, avp3, ad3, vt, jr, jz,
+    )
+    r_tip, z_tip, ar_tip, az_tip = _on_telescope(
+        4, P[P_L5] - se + xt, 1.0, P[P_L6], c3, s3, er, ez, jer1, jez1, jer2, jez2,
+        d1, dk, ar_e, az_e, avp3, ad3, vt, jr, jz,
+    )
+    wk[W_Z_BODIES] = z_m
+    wk[W_Z_BODIES + 1] = z_kb
+    wk[W_Z_BODIES + 2] = z_t
+    # rigid-body terms
+    M[0, 0] = P[P_J_COL]
+    _body(0, P[P_M_MAIN], P[P_I_MAIN], r_m, z_m, jr, jz, ja, ar_m, az_m, avp1, a1, M, hvec, dm00, rhs, g)
+    _body(1, P[P_M_KNUCKLE], P[P_I_KNUCKLE], r_kb, z_kb, jr, jz, ja, ar_kb, az_kb, avp2, a2, M, hvec, dm00, rhs, g)
+    _body(2, P[P_M_TEL], P[P_I_TEL], r_t, z_t, jr, jz, ja, ar_t, az_t, avp3, a3, M, hvec, dm00, rhs, g)
+    # slew: d/dt(M00 ws) -> h0 = dM00/dt ws; planar: -1/2 ws^2 dM00/dq (centrifugal)
+    dm00_dt = 0.0
+    for i in range(1, 5):
+        dm00_dt += dm00[i] * y[S_V + i]
+        hvec[i] -= 0.5 * ws * ws * dm00[i]
+    hvec[0] = dm00_dt * ws
+    # tip: slew-frame velocity and the world frame
+    cs, ss = math.cos(ths), math.sin(ths)
+    vr_tip = 0.0
+    vz_tip = 0.0
+    for i in range(1, 5):
+        vr_tip += jr[4, i] * y[S_V + i]
+        vz_tip += jz[4, i] * y[S_V + i]
+    out[O_TIP] = cs * r_tip
+    out[O_TIP + 1] = ss * r_tip
+    out[O_TIP + 2] = z_tip
+    out[O_TIP_VEL] = cs * vr_tip - ss * r_tip * ws
+    out[O_TIP_VEL + 1] = ss * vr_tip + cs * r_tip * ws
+    out[O_TIP_VEL + 2] = vz_tip
+
+    # ---- hydraulic and structural forces -------------------------------------------------
+    fric_on = P[P_FRICTION_ON]
+    friction_power = 0.0
+    for c in range(N_CYL):
+        base = P_CYL + c * PCYL_STRIDE
+        sbase = S_CYL + c * CYL_STRIDE
+        if c == 0:
+            x_c = P[P_PINION] * ths
+            v_c = P[P_PINION] * ws
+            coord = 0
+        elif c == 1:
+            x_c, v_c, coord = xm, vm, 1
+        elif c == 2:
+            x_c, v_c, coord = xk, vk, 2
+        else:
+            x_c, v_c, coord = xt, vt, 4
+        force = y[sbase + C_PA] * P[base + K_AREA_A] - y[sbase + C_PB] * P[base + K_AREA_B]
+        fr = fric_on * (
+            P[base + K_VISCOUS] * v_c + P[base + K_COULOMB] * math.tanh(v_c / P[P_V_SMOOTH])
+        )
+        force -= fr
+        friction_power += fr * v_c
+        if h_imp > 0.0:
+            th = math.tanh(v_c / P[P_V_SMOOTH])
+            c_lin = fric_on * (P[base + K_VISCOUS] + P[base + K_COULOMB] * (1.0 - th * th) / P[P_V_SMOOTH])
+            lever = P[P_PINION] if c == 0 else 1.0
+            M[coord, coord] += h_imp * c_lin * lever * lever
+        if x_c < P[base + K_X_MIN]:
+            force += P[base + K_K_STOP] * (P[base + K_X_MIN] - x_c) - P[base + K_C_STOP] * v_c
+        elif x_c > P[base + K_X_MAX]:
+            force -= P[base + K_K_STOP] * (x_c - P[base + K_X_MAX]) + P[base + K_C_STOP] * v_c
+        out[O_CYL_FORCE + c] = force
+        out[O_CYL_V + c] = v_c
+        wk[W_CYL_V + c] = v_c
+        wk[W_CYL_X + c] = x_c
+        rhs[coord] += force * (P[P_PINION] if c == 0 else 1.0)
+    wk[W_FRICTION_POWER] = friction_power
+    rhs[3] += -P[P_K_FLEX] * phi - P[P_C_FLEX] * vphi
+    M[3, 3] += h_imp * P[P_C_FLEX]
+
+    # ---- payload: exact coupling through the wire direction u --------------------------------
+    m_p = P[P_M_PAY]
+    lw = y[S_LW]
+    dlw = y[S_DLW]
+    lw_dd = (U[U_WINCH] * P[P_WINCH_RATE] - dlw) / P[P_WINCH_TAU]
+    wk[W_LW_DD] = lw_dd
+    al, be = y[S_ALPHA], y[S_BETA]
+    dal, dbe = y[S_DALPHA], y[S_DBETA]
+    ca, sa = math.cos(al), math.sin(al)
+    cb, sb = math.cos(be), math.sin(be)
+    uwx, uwy, uwz = sa, ca * sb, -ca * cb
+    out[O_PAYLOAD] = out[O_TIP] + lw * uwx
+    out[O_PAYLOAD + 1] = out[O_TIP + 1] + lw * uwy
+    out[O_PAYLOAD + 2] = out[O_TIP + 2] + lw * uwz
+    # velocity-product tip acceleration in the slew frame
+    avx = ar_tip - ws * ws * r_tip
+    avy = 2.0 * ws * vr_tip
+    avz = az_tip
+    tension0 = 0.0
+    fx, fy, fz = U[U_FORCE], U[U_FORCE + 1], U[U_FORCE + 2]
+    ux = cs * uwx + ss * uwy
+    uy = -ss * uwx + cs * uwy
+    uz = uwz
+    if m_p > 0.0:
+        fsx = cs * fx + ss * fy
+        fsy = -ss * fx + cs * fy
+        tension0 = m_p * (
+            g * ca * cb + lw * (dal * dal + ca * ca * dbe * dbe) - lw_dd - (ux * avx + uy * avy + uz * avz)
+        ) + (ux * fsx + uy * fsy + uz * fz)
+        # ju = u . J_tip (slew frame): column 0 is (0, r_tip, 0)
+        ju0 = uy * r_tip
+        for i in range(5):
+            ji = ju0 if i == 0 else ux * jr[4, i] + uz * jz[4, i]
+            for j in range(5):
+                jj = ju0 if j == 0 else ux * jr[4, j] + uz * jz[4, j]
+                M[i, j] += m_p * ji * jj
+            rhs[i] += tension0 * ji
+    for i in range(5):
+        rhs[i] -= hvec[i]
+    _solve_spd(M, rhs, qdd, 5)
+
+    # tip acceleration (slew frame, then world) and the pendulum, Eq. 2.112 and 2.117
+    atx = avx
+    aty = avy + r_tip * qdd[0]
+    atz = avz
+    for i in range(1, 5):
+        atx += jr[4, i] * qdd[i]
+        atz += jz[4, i] * qdd[i]
+    tension = tension0
+    if m_p > 0.0:
+        tension -= m_p * (ux * atx + uy * aty + uz * atz)
+        ax = cs * atx - ss * aty - fx / m_p
+        ay = ss * atx + cs * aty - fy / m_p
+        az = atz - fz / m_p
+        wk[W_ALPHA_DD] = (
+            -ca * ax + sa * sb * ay - sa * cb * az - 2.0 * dal * dlw - sa * ca * dbe * dbe * lw - g * sa * cb
+        ) / lw - P[P_AIR_DAMPING] * dal
+        wk[W_BETA_DD] = (
+            -cb * ay - sb * az + 2.0 * sa * dal * dbe * lw - 2.0 * ca * dbe * dlw - g * sb
+        ) / (ca * lw) - P[P_AIR_DAMPING] * dbe
+    else:
+        wk[W_ALPHA_DD] = 0.0
+        wk[W_BETA_DD] = 0.0
+    out[O_TENSION] = tension
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _comp(dp, p_set, dp_lam):
+    """Pressure-compensated flow fraction for a supply margin dp (Eq. 2.1-2.5), and d/d(dp)."""
+    if dp <= 0.0:
+        return 0.0, 0.0
+    if dp < dp_lam:
+        k = 1.0 / math.sqrt(p_set * dp_lam)
+        return dp * k, k
+    if dp < p_set:
+        return math.sqrt(dp / p_set), 0.5 / math.sqrt(dp * p_set)
+    return 1.0, 0.0
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _orifice(dp, k, dp_lam):
+    """Turbulent orifice Q = k sqrt(dp), laminar (linear) below dp_lam; returns Q and dQ/ddp."""
+    if dp >= dp_lam:
+        s = math.sqrt(dp)
+        return k * s, 0.5 * k / s
+    if dp <= -dp_lam:
+        s = math.sqrt(-dp)
+        return -k * s, 0.5 * k / s
+    kl = k / math.sqrt(dp_lam)
+    return kl * dp, kl
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _series(k1, k2):
+    if k1 <= 0.0 or k2 <= 0.0:
+        return 0.0
+    return k1 * k2 / math.sqrt(k1 * k1 + k2 * k2)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _opening(y, P, base):
+    """Spool opening beyond the overlap, 0..1, and the direction (+1 P->A, -1 P->B, 0)."""
+    s = y
+    if s > P[base + K_DB_OUT]:
+        return (s - P[base + K_DB_OUT]) / (1.0 - P[base + K_DB_OUT]), 1
+    if s < P[base + K_DB_IN]:
+        return (P[base + K_DB_IN] - s) / (1.0 + P[base + K_DB_IN]), -1
+    return 0.0, 0
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _piston(y, P, c):
+    """Position and velocity of cylinder c's piston (slew: rack travel r theta_s)."""
+    if c == 0:
+        return P[P_PINION] * y[S_Q], P[P_PINION] * y[S_V]
+    if c == 1:
+        return y[S_Q + 1], y[S_V + 1]
+    if c == 2:
+        return y[S_Q + 2], y[S_V + 2]
+    return y[S_Q + 4], y[S_V + 4]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def cbv_targets(y, P, c):
+    """Counterbalance valve openings the pilot pressures ask for, Eq. 2.6-2.7 (0..1)."""
+    base = P_CYL + c * PCYL_STRIDE
+    sb = S_CYL + c * CYL_STRIDE
+    pa, pb = y[sb + C_PA], y[sb + C_PB]
+    psi = P[P_PSI]
+    ta = min(max((pa + psi * pb - P[base + K_CRACK_A]) / P[P_DP_CBV], 0.0), 1.0)
+    tb = min(max((pb + psi * pa - P[base + K_CRACK_B]) / P[P_DP_CBV], 0.0), 1.0)
+    return ta, tb
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def chamber_flows(y, P, U, fl, out):
+    """Net flow into each chamber (fl[2c], fl[2c+1]) and its derivative with respect to the
+    chamber pressure (fl[8+2c], fl[9+2c], always <= 0), from the spools, CBVs and supply."""
+    p_set = P[P_P_SET]
+    dp_lam = P[P_DP_LAM]
+    demand = 0.0
+    p_load_max = 0.0
+    active = 0
+    for c in range(N_CYL):
+        base = P_CYL + c * PCYL_STRIDE
+        sb = S_CYL + c * CYL_STRIDE
+        op, direction = _opening(y[sb + C_SPOOL], P, base)
+        if direction != 0:
+            demand += P[base + K_QMAX] * op
+            p_load = y[sb + C_PA] if direction > 0 else y[sb + C_PB]
+            if active == 0 or p_load > p_load_max:
+                p_load_max = p_load
+            active += 1
+    # supply: load sensing (highest load pressure + margin) or constant pressure; relief
+    if P[P_SUPPLY_MODE] < 0.5:
+        ps = P[P_STANDBY] if active == 0 else p_load_max + P[P_LS_MARGIN]
+    else:
+        ps = P[P_P_CONST]
+    ps = min(ps, P[P_P_RELIEF]) * U[U_SUPPLY_OK]
+    share = 1.0
+    if demand > P[P_Q_PUMP]:
+        share = P[P_Q_PUMP] / demand
+    p_tank = P[P_P_TANK]
+    pump_flow = 0.0
+    k_mo = P[P_K_METER_OUT] / math.sqrt(p_set)
+    k_cbv_full = P[P_Q_CBV] / math.sqrt(P[P_DP_CBV])
+    for c in range(N_CYL):
+        base = P_CYL + c * PCYL_STRIDE
+        sb = S_CYL + c * CYL_STRIDE
+        op, direction = _opening(y[sb + C_SPOOL], P, base)
+        qmax = P[base + K_QMAX]
+        mode = P[base + K_CBV_MODE]
+        for side in range(2):
+            p = y[sb + (C_PA if side == 0 else C_PB)]
+            fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
+            drained = (direction > 0 and side == 1) or (direction < 0 and side == 0)
+            q = 0.0
+            dq = 0.0
+            if fed:  # pump -> compensator -> spool -> CBV check valve -> chamber
+                frac, dfrac = _comp(ps - p, p_set, dp_lam)
+                q = share * qmax * op * frac
+                dq = -share * qmax * op * dfrac
+                pump_flow += q
+            elif drained:  # chamber -> CBV poppet (piloted) -> spool meter-out -> tank
+                k1 = k_mo * qmax * op
+                has_cbv = (side == 0 and mode > 0.5) or (side == 1 and mode > 1.5)
+                if has_cbv and p > p_tank:
+                    k_eff = _series(k1, y[sb + (C_CBVA if side == 0 else C_CBVB)] * k_cbv_full)
+                else:
+                    k_eff = k1
+                q_out, dq_out = _orifice(p - p_tank, k_eff, dp_lam)
+                q = -q_out
+                dq = -dq_out
+            fl[2 * c + side] = q
+            fl[8 + 2 * c + side] = dq
+    out[O_SUPPLY_P] = ps
+    out[O_FLOW] = pump_flow
+    out[O_POWER] = ps * pump_flow
+    return ps * pump_flow
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _volumes(y, P, c):
+    base = P_CYL + c * PCYL_STRIDE
+    x_c, v_c = _piston(y, P, c)
+    va = P[base + K_V0A] + P[base + K_AREA_A] * max(x_c - P[base + K_X_MIN], 0.0)
+    vb = P[base + K_V0B] + P[base + K_AREA_B] * max(P[base + K_X_MAX] - x_c, 0.0)
+    return va, vb, P[base + K_AREA_A] * v_c, -P[base + K_AREA_B] * v_c
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """Advance the state by one fixed step h (see the module docstring for the scheme)."""
+    dynamics(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+    # 1. mechanics: symplectic Euler (damping linearly implicit)
+    for i in range(5):
+        y[S_V + i] += h * qdd[i]
+        y[S_Q + i] += h * y[S_V + i]
+    y[S_DALPHA] += h * wk[W_ALPHA_DD]
+    y[S_DBETA] += h * wk[W_BETA_DD]
+    y[S_ALPHA] += h * y[S_DALPHA]
+    y[S_BETA] += h * y[S_DBETA]
+    y[S_DLW] += h * wk[W_LW_DD]
+    y[S_LW] += h * y[S_DLW]
+    y[S_E_FRICTION] += h * wk[W_FRICTION_POWER]
+    # 2. spools and CBV poppets: exact first-order lags (factors computed once per tick)
+    for c in range(N_CYL):
+        sb = S_CYL + c * CYL_STRIDE
+        if U[U_STUCK + c] < 0.5:
+            cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
+            y[sb + C_SPOOL] = cmd + (y[sb + C_SPOOL] - cmd) * wk[W_LAG_SPOOL + c]
+        ta, tb = cbv_targets(y, P, c)
+        y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV]
+        y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV]
+    # 3. chamber pressures, linearly implicit in the orifice flows, with the new velocities
+    fl = wk[W_FLOWS : W_FLOWS + 16]
+    power = chamber_flows(y, P, U, fl, out)
+    beta = P[P_BETA]
+    for c in range(N_CYL):
+        va, vb, rate_a, rate_b = _volumes(y, P, c)
+        sb = S_CYL + c * CYL_STRIDE
+        for side in range(2):
+            idx = sb + (C_PA if side == 0 else C_PB)
+            gain = h * beta / (va if side == 0 else vb)
+            rate = rate_a if side == 0 else rate_b
+            p_new = y[idx] + gain * (fl[2 * c + side] - rate) / (1.0 - gain * fl[8 + 2 * c + side])
+            y[idx] = max(p_new, P[P_P_MIN])
+    y[S_E_SUPPLY] += h * power
+    y[S_TIME] += h
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """Continuous-time derivative of the whole state (for the offline reference solver)."""
+    dynamics(y, P, U, 0.0, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+    for i in range(dy.shape[0]):
+        dy[i] = 0.0
+    for i in range(5):
+        dy[S_Q + i] = y[S_V + i]
+        dy[S_V + i] = qdd[i]
+    dy[S_ALPHA] = y[S_DALPHA]
+    dy[S_BETA] = y[S_DBETA]
+    dy[S_DALPHA] = wk[W_ALPHA_DD]
+    dy[S_DBETA] = wk[W_BETA_DD]
+    dy[S_LW] = y[S_DLW]
+    dy[S_DLW] = wk[W_LW_DD]
+    dy[S_E_FRICTION] = wk[W_FRICTION_POWER]
+    for c in range(N_CYL):
+        sb = S_CYL + c * CYL_STRIDE
+        if U[U_STUCK + c] < 0.5:
+            cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
+            dy[sb + C_SPOOL] = (cmd - y[sb + C_SPOOL]) / (P[P_TAU_SPOOL] * U[U_SLOW + c])
+        ta, tb = cbv_targets(y, P, c)
+        dy[sb + C_CBVA] = (ta - y[sb + C_CBVA]) / P[P_TAU_CBV]
+        dy[sb + C_CBVB] = (tb - y[sb + C_CBVB]) / P[P_TAU_CBV]
+    fl = wk[W_FLOWS : W_FLOWS + 16]
+    dy[S_E_SUPPLY] = chamber_flows(y, P, U, fl, out)
+    beta = P[P_BETA]
+    for c in range(N_CYL):
+        va, vb, rate_a, rate_b = _volumes(y, P, c)
+        sb = S_CYL + c * CYL_STRIDE
+        dy[sb + C_PA] = beta / va * (fl[2 * c] - rate_a)
+        dy[sb + C_PB] = beta / vb * (fl[2 * c + 1] - rate_b)
+    dy[S_TIME] = 1.0
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """n sub-steps of h with the inputs U held: one controller tick in one call."""
+    for c in range(N_CYL):
+        wk[W_LAG_SPOOL + c] = math.exp(-h / (P[P_TAU_SPOOL] * U[U_SLOW + c]))
+    wk[W_LAG_CBV] = 1.0 - math.exp(-h / P[P_TAU_CBV])
+    for _ in range(n):
+        substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)

@@ -1,0 +1,219 @@
+"""Index layout of the emulator's flat float64 arrays (state, parameters, inputs, outputs).
+
+The compiled kernel works on flat arrays; these module-level integers are compile-time
+constants for numba and the one place where an index gets its meaning.
+"""
+
+from __future__ import annotations
+
+CYLINDERS = ("slew", "main", "knuckle", "telescope")
+N_CYL = 4
+
+# ---- state ---------------------------------------------------------------------------------
+# generalised coordinates q: slew angle, main and knuckle cylinder lengths, flex angle,
+# telescope extension; then their rates; then the payload; then the hydraulics.
+S_Q = 0  # q[0..4]
+S_V = 5  # dq/dt[0..4]
+N_Q = 5
+S_ALPHA = 10
+S_BETA = 11
+S_DALPHA = 12
+S_DBETA = 13
+S_LW = 14
+S_DLW = 15
+S_CYL = 16  # per cylinder: pa, pb, spool, cbv_a, cbv_b
+CYL_STRIDE = 5
+C_PA, C_PB, C_SPOOL, C_CBVA, C_CBVB = 0, 1, 2, 3, 4
+S_E_SUPPLY = S_CYL + N_CYL * CYL_STRIDE  # J drawn from the supply
+S_E_FRICTION = S_E_SUPPLY + 1  # J dissipated by cylinder friction
+S_TIME = S_E_SUPPLY + 2
+N_STATE = S_E_SUPPLY + 3
+
+# which generalised coordinate each cylinder drives (slew drives theta_s through the pinion)
+CYL_COORD = (0, 1, 2, 4)
+
+# ---- inputs (held over a tick) -------------------------------------------------------------
+U_VALVE = 0  # 4 spool commands -1..1 (slew, main, knuckle, telescope)
+U_WINCH = 4  # winch rate command -1..1
+U_FORCE = 5  # external force on the payload, world x, y, z (N)
+U_STUCK = 8  # 4 flags: spool stuck where it is
+U_SLOW = 12  # 4 factors multiplying the spool time constant (1 = healthy)
+U_SUPPLY_OK = 16  # 1 = supply available, 0 = supply lost
+N_INPUT = 17
+
+# ---- parameters ------------------------------------------------------------------------------
+# global parameters (geometry, hydraulics, bodies, payload), then one block per cylinder
+P_L1 = 0
+P_L2 = 1
+P_L3 = 2
+P_L4 = 3
+P_L5 = 4
+P_L6 = 5
+P_MA = 6
+P_MB = 7
+P_MC = 8
+P_MD = 9
+P_MF = 10
+P_MG = 11
+P_MOFF = 12
+P_KA = 13
+P_KB = 14
+P_KC = 15
+P_KD = 16
+P_KF = 17
+P_KG = 18
+P_KOFF = 19
+P_PINION = 20
+P_BETA = 21
+P_P_TANK = 22
+P_P_MIN = 23
+P_DP_LAM = 24
+P_SUPPLY_MODE = 25
+P_LS_MARGIN = 26
+P_STANDBY = 27
+P_P_CONST = 28
+P_P_RELIEF = 29
+P_Q_PUMP = 30
+P_TAU_SPOOL = 31
+P_P_SET = 32
+P_K_METER_OUT = 33
+P_DP_CBV = 34
+P_PSI = 35
+P_Q_CBV = 36
+P_TAU_CBV = 37
+P_V_SMOOTH = 38
+P_J_COL = 39
+P_M_MAIN = 40
+P_RM_MAIN = 41
+P_ZM_MAIN = 42
+P_I_MAIN = 43
+P_M_KNUCKLE = 44
+P_RK_KNUCKLE = 45
+P_ZK_KNUCKLE = 46
+P_I_KNUCKLE = 47
+P_M_TEL = 48
+P_C_TEL0 = 49
+P_C_TEL_GAMMA = 50
+P_I_TEL = 51
+P_FLEX_PIVOT = 52
+P_K_FLEX = 53
+P_C_FLEX = 54
+P_M_PAY = 55
+P_WINCH_RATE = 56
+P_WINCH_TAU = 57
+P_AIR_DAMPING = 58
+P_GRAVITY = 59
+P_FRICTION_ON = 60
+P_CYL = 61
+# per-cylinder block, offset P_CYL + cylinder * PCYL_STRIDE
+K_AREA_A = 0
+K_AREA_B = 1
+K_QMAX = 2
+K_DB_OUT = 3
+K_DB_IN = 4
+K_CBV_MODE = 5
+K_CRACK_A = 6
+K_CRACK_B = 7
+K_V0A = 8
+K_V0B = 9
+K_VISCOUS = 10
+K_COULOMB = 11
+K_X_MIN = 12
+K_X_MAX = 13
+K_K_STOP = 14
+K_C_STOP = 15
+PCYL_STRIDE = 16
+N_PARAM = P_CYL + N_CYL * PCYL_STRIDE
+GLOBAL_PARAMS = (
+    "l1",
+    "l2",
+    "l3",
+    "l4",
+    "l5",
+    "l6",
+    "ma",
+    "mb",
+    "mc",
+    "md",
+    "mf",
+    "mg",
+    "moff",
+    "ka",
+    "kb",
+    "kc",
+    "kd",
+    "kf",
+    "kg",
+    "koff",
+    "pinion",
+    "beta",
+    "p_tank",
+    "p_min",
+    "dp_lam",
+    "supply_mode",
+    "ls_margin",
+    "standby",
+    "p_const",
+    "p_relief",
+    "q_pump",
+    "tau_spool",
+    "p_set",
+    "k_meter_out",
+    "dp_cbv",
+    "psi",
+    "q_cbv",
+    "tau_cbv",
+    "v_smooth",
+    "j_col",
+    "m_main",
+    "rm_main",
+    "zm_main",
+    "i_main",
+    "m_knuckle",
+    "rk_knuckle",
+    "zk_knuckle",
+    "i_knuckle",
+    "m_tel",
+    "c_tel0",
+    "c_tel_gamma",
+    "i_tel",
+    "flex_pivot",
+    "k_flex",
+    "c_flex",
+    "m_pay",
+    "winch_rate",
+    "winch_tau",
+    "air_damping",
+    "gravity",
+    "friction_on",
+)
+CYL_PARAMS = (
+    "area_a",
+    "area_b",
+    "qmax",
+    "db_out",
+    "db_in",
+    "cbv_mode",
+    "crack_a",
+    "crack_b",
+    "v0a",
+    "v0b",
+    "viscous",
+    "coulomb",
+    "x_min",
+    "x_max",
+    "k_stop",
+    "c_stop",
+)
+
+# ---- outputs of the last sub-step ---------------------------------------------------------------
+O_TIP = 0  # tip position, world x y z
+O_PAYLOAD = 3  # payload position, world x y z
+O_TIP_VEL = 6
+O_SUPPLY_P = 9
+O_POWER = 10  # hydraulic power drawn from the supply (W)
+O_FLOW = 11  # pump flow (m^3/s)
+O_TENSION = 12  # wire tension (N)
+O_CYL_FORCE = 13  # 4 cylinder forces (N)
+O_CYL_V = 17  # 4 piston velocities (m/s)
+N_OUT = 21

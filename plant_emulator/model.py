@@ -1,0 +1,369 @@
+"""The in-process crane emulator: ``reset(pose, payload, ...)`` and ``step(valve_commands)``.
+
+One ``step`` advances one controller tick (10 ms) through all the kernel's sub-steps and
+returns what the sensors read and the ground truth. Tests, tuning tools and the sim-mode HAL
+driver use this class directly; the Zenoh node wraps it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant_emulator import kernel as K
+from plant_emulator import layout as L
+from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
+from plant_emulator.sensors import SensorModel, SensorSample
+
+
+class StabilityError(RuntimeError):
+    """The fixed step is too large for the stiffest oil-column mode: the emulator refuses."""
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    t: float
+    actuators: dict[str, float]  # slew (rad), main / knuckle / telescope (m)
+    velocities: dict[str, float]
+    tip: tuple[float, float, float]  # world, m
+    tip_rigid: tuple[float, float, float]  # where the tip would be without the flex spring
+    payload: tuple[float, float, float]
+    alpha: float  # swing angles in the slew frame (rad)
+    beta: float
+    wire_length: float
+    flex_angle: float  # spring deflection (rad)
+    pressures: dict[str, tuple[float, float]]
+    spools: dict[str, float]
+    supply_pressure: float
+    hydraulic_power: float  # W drawn from the supply
+    energy_drawn: float  # J drawn from the supply since reset
+    wire_tension: float
+
+
+ACTUATORS = ("slew", "main", "knuckle", "telescope")
+COMMANDS = ("slew", "main", "knuckle", "telescope", "winch")
+DEFAULT_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
+
+
+@dataclass
+class _Work:
+    wk: np.ndarray = field(default_factory=lambda: np.zeros(K.N_WORK))
+    M: np.ndarray = field(default_factory=lambda: np.zeros((5, 5)))
+    rhs: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    jr: np.ndarray = field(default_factory=lambda: np.zeros((5, 5)))
+    jz: np.ndarray = field(default_factory=lambda: np.zeros((5, 5)))
+    ja: np.ndarray = field(default_factory=lambda: np.zeros((5, 5)))
+    hvec: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    dm00: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    qdd: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    out: np.ndarray = field(default_factory=lambda: np.zeros(L.N_OUT))
+
+    def args(self):
+        return (self.wk, self.M, self.rhs, self.jr, self.jz, self.ja, self.hvec, self.dm00, self.qdd, self.out)
+
+
+class CraneEmulator:
+    def __init__(
+        self,
+        params: EmulatorParams | None = None,
+        *,
+        step_s: float | None = None,
+        friction: bool = True,
+        flex_damping: bool = True,
+        payload_range: tuple[float, float] = (0.0, 581.0),
+    ) -> None:
+        self.params = params or load_emulator(DEFAULT_EMULATOR)
+        p = self.params
+        self.h = p.step_s if step_s is None else float(step_s)
+        n = p.tick_s / self.h
+        if abs(n - round(n)) > 1e-9:
+            raise ValueError(f"the tick {p.tick_s} s is not a whole number of steps of {self.h} s")
+        self.n_sub = round(n)
+        self.P = p.array()
+        self.P[L.P_FRICTION_ON] = 1.0 if friction else 0.0
+        self._flex_damping = flex_damping
+        self.y = np.zeros(L.N_STATE)
+        self.U = np.zeros(L.N_INPUT)
+        self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
+        self.U[L.U_SUPPLY_OK] = 1.0
+        self.work = _Work()
+        self._payload_range = payload_range
+        self.omega_max, self._omega_where = self._stiffest_mode(payload_range)
+        limit = p.stability_factor / self.omega_max
+        if self.h > limit:
+            raise StabilityError(
+                f"emulator step h = {self.h * 1e3:.3g} ms is too large: the stiffest oil-column "
+                f"mode is {self.omega_max:.0f} rad/s ({self._omega_where}); "
+                f"h must be <= {p.stability_factor} / omega_max = {limit * 1e3:.3g} ms"
+            )
+        self._set_end_stops()
+        self.sensors = SensorModel(p, seed=int(p.sensors.get("seed", 0)))
+        self._gust_ticks = 0
+        self._gust = (0.0, 0.0, 0.0)
+        self.reset()
+
+    # ---- set-up -------------------------------------------------------------------------------
+    def _mass_matrix(self, y: np.ndarray) -> np.ndarray:
+        w = _Work()
+        K.dynamics(y, self.P, self.U, 0.0, *w.args())
+        # dynamics() factorises M in place (Cholesky L); rebuild M = L L^T
+        lower = np.tril(w.M)
+        return lower @ lower.T
+
+    def _pose_state(self, q: Sequence[float], payload: float) -> np.ndarray:
+        y = np.zeros(L.N_STATE)
+        y[L.S_Q : L.S_Q + 5] = q
+        y[L.S_LW] = self.params.wire_length
+        self.P[L.P_M_PAY] = payload
+        return y
+
+    def _oil_stiffness(self, c: int, x: float) -> float:
+        cyl = self.params.cylinders[c]
+        va = cyl.v0a + cyl.area_a * max(x - cyl.x_min, 0.0)
+        vb = cyl.v0b + cyl.area_b * max(cyl.x_max - x, 0.0)
+        return self.P[L.P_BETA] * (cyl.area_a**2 / va + cyl.area_b**2 / vb)
+
+    def _stiffest_mode(self, payloads: tuple[float, float]) -> tuple[float, str]:
+        """omega = sqrt(beta (A1^2/V1 + A2^2/V2) / m_eq) over strokes and payloads."""
+        crane = self.params.crane
+        r = self.P[L.P_PINION]
+        saved = self.P[L.P_M_PAY]
+        worst, where = 0.0, ""
+        self._m_eq_min = [math.inf] * 4
+        grids = {
+            a: np.linspace(crane.actuators[a].lower, crane.actuators[a].upper, 4)
+            for a in ("main", "knuckle", "telescope")
+        }
+        for m_pay in payloads:
+            for xm in grids["main"]:
+                for xk in grids["knuckle"]:
+                    for xt in grids["telescope"]:
+                        y = self._pose_state([0.0, xm, xk, 0.0, xt], m_pay)
+                        minv = np.linalg.inv(self._mass_matrix(y))
+                        for c, coord in enumerate(L.CYL_COORD):
+                            m_eq = 1.0 / minv[coord, coord]
+                            if c == 0:
+                                m_eq /= r * r  # slew: rack mass equivalent
+                            self._m_eq_min[c] = min(self._m_eq_min[c], m_eq)
+                            cyl = self.params.cylinders[c]
+                            for x in (cyl.x_min, cyl.x_max):
+                                w = math.sqrt(self._oil_stiffness(c, x) / m_eq)
+                                if w > worst:
+                                    worst = w
+                                    where = f"{cyl.name} cylinder at {x:.3g} with {m_pay:g} kg payload"
+        self.P[L.P_M_PAY] = saved
+        return worst, where
+
+    def _set_end_stops(self) -> None:
+        w = self.params.stop_omega_h / self.h
+        for c in range(4):
+            base = L.P_CYL + c * L.PCYL_STRIDE
+            m = self._m_eq_min[c]
+            k = m * w * w
+            self.P[base + L.K_K_STOP] = k
+            self.P[base + L.K_C_STOP] = 2.0 * self.params.stop_damping_ratio * math.sqrt(k * m)
+
+    # ---- reset --------------------------------------------------------------------------------------
+    def reset(
+        self,
+        pose: Mapping[str, float] | None = None,
+        payload_mass: float | None = None,
+        wire_length: float | None = None,
+        alpha: float = 0.0,
+        beta: float = 0.0,
+        seed: int | None = None,
+    ) -> None:
+        """Put the crane at rest in ``pose`` (actuator space), holding its load statically."""
+        crane = self.params.crane
+        pose = {**DEFAULT_POSE, **(pose or {})}
+        q = []
+        for a in ACTUATORS:
+            v = float(pose[a])
+            spec = crane.actuators[a]
+            if not spec.lower <= v <= spec.upper:
+                raise ValueError(f"reset pose: {a} = {v:g} is outside [{spec.lower:g}, {spec.upper:g}]")
+            q.append(v)
+        m_pay = self.params.payload_mass if payload_mass is None else float(payload_mass)
+        lo, hi = self._payload_range
+        if not lo <= m_pay <= hi:
+            raise ValueError(
+                f"payload mass {m_pay:g} kg is outside the range the stability check covered "
+                f"[{lo:g}, {hi:g}] kg"
+            )
+        lw = self.params.wire_length if wire_length is None else float(wire_length)
+        if lw <= 0.05:
+            raise ValueError(f"wire length {lw:g} m must be > 0.05 m")
+        y = self._pose_state([q[0], q[1], q[2], 0.0, q[3]], m_pay)
+        y[L.S_LW] = lw
+        y[L.S_ALPHA] = alpha
+        y[L.S_BETA] = beta
+        self.U[:] = 0.0
+        self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
+        self.U[L.U_SUPPLY_OK] = 1.0
+        self._gust_ticks = 0
+        # static equilibrium: flex angle first, then the holding pressures of each cylinder
+        for _ in range(30):
+            w = _Work()
+            K.dynamics(y, self.P, self.U, 0.0, *w.args())
+            y[L.S_Q + 3] += w.rhs[3] / self.P[L.P_K_FLEX]
+        w = _Work()
+        K.dynamics(y, self.P, self.U, 0.0, *w.args())
+        base_p = 10.0e5
+        for c, coord in enumerate(L.CYL_COORD):
+            cyl = self.params.cylinders[c]
+            need = -w.rhs[coord] / (self.P[L.P_PINION] if c == 0 else 1.0)
+            sb = L.S_CYL + c * L.CYL_STRIDE
+            if need >= 0:
+                y[sb + L.C_PB] = base_p
+                y[sb + L.C_PA] = (need + base_p * cyl.area_b) / cyl.area_a
+            else:
+                y[sb + L.C_PA] = base_p
+                y[sb + L.C_PB] = (base_p * cyl.area_a - need) / cyl.area_b
+        if self._flex_damping:
+            inv = np.linalg.inv(self._mass_matrix(y))
+            i_eff = 1.0 / inv[3, 3]
+            self.P[L.P_C_FLEX] = 2.0 * self.params.flex_damping_ratio * math.sqrt(self.P[L.P_K_FLEX] * i_eff)
+        else:
+            self.P[L.P_C_FLEX] = 0.0
+        self.y = y
+        K.dynamics(self.y, self.P, self.U, 0.0, *self.work.args())
+        self.sensors.reset(seed)
+        self.tick = 0
+
+    # ---- disturbances and faults ----------------------------------------------------------------------
+    def payload_impulse(self, impulse: Sequence[float]) -> None:
+        """Apply an impulse (N s, world x y z) to the payload over the next tick."""
+        self.wind_gust([i / self.params.tick_s for i in impulse], self.params.tick_s)
+
+    def wind_gust(self, force: Sequence[float], duration_s: float) -> None:
+        """A constant force (N, world) on the payload for ``duration_s``."""
+        self._gust = tuple(float(f) for f in force)
+        self._gust_ticks = max(1, round(duration_s / self.params.tick_s))
+
+    def valve_stuck(self, actuator: str, stuck: bool = True) -> None:
+        self.U[L.U_STUCK + ACTUATORS.index(actuator)] = 1.0 if stuck else 0.0
+
+    def valve_slow(self, actuator: str, factor: float = 5.0) -> None:
+        if factor < 1.0:
+            raise ValueError(f"slow-valve factor must be >= 1, got {factor}")
+        self.U[L.U_SLOW + ACTUATORS.index(actuator)] = factor
+
+    def supply_loss(self, lost: bool = True) -> None:
+        self.U[L.U_SUPPLY_OK] = 0.0 if lost else 1.0
+
+    # ---- the tick -------------------------------------------------------------------------------------
+    def step(self, commands: Sequence[float]) -> tuple[SensorSample, GroundTruth]:
+        """Hold ``commands`` (slew, main, knuckle, telescope[, winch]; -1..1) for one tick."""
+        U = self.U
+        for i in range(len(commands)):
+            v = float(commands[i])
+            if v != v:  # NaN: treat as neutral, never as a number
+                v = 0.0
+            U[L.U_VALVE + i] = min(max(v, -1.0), 1.0)
+        if self._gust_ticks > 0:
+            U[L.U_FORCE : L.U_FORCE + 3] = self._gust
+            self._gust_ticks -= 1
+        else:
+            U[L.U_FORCE : L.U_FORCE + 3] = 0.0
+        K.advance(self.y, self.P, U, self.n_sub, self.h, *self.work.args())
+        self.tick += 1
+        truth = self.truth()
+        return self.sensors.sample(truth, self.tick), truth
+
+    def truth(self) -> GroundTruth:
+        y, out = self.y, self.work.out
+        pres, spools = {}, {}
+        for c, name in enumerate(ACTUATORS):
+            sb = L.S_CYL + c * L.CYL_STRIDE
+            pres[name] = (float(y[sb + L.C_PA]), float(y[sb + L.C_PB]))
+            spools[name] = float(y[sb + L.C_SPOOL])
+        ths = float(y[L.S_Q])
+        al, be = float(y[L.S_ALPHA]), float(y[L.S_BETA])
+        alpha_s, beta_s = swing_in_slew_frame(al, be, ths)
+        g = self.params.crane.geometry
+        th_m = g.main.theta(float(y[L.S_Q + 1]))
+        th_k = g.knuckle.theta(float(y[L.S_Q + 2]))
+        rigid = g.forward_3d(ths, th_m, th_k, float(y[L.S_Q + 4]))
+        return GroundTruth(
+            t=float(y[L.S_TIME]),
+            actuators={
+                "slew": ths,
+                "main": float(y[L.S_Q + 1]),
+                "knuckle": float(y[L.S_Q + 2]),
+                "telescope": float(y[L.S_Q + 4]),
+            },
+            velocities={
+                "slew": float(y[L.S_V]),
+                "main": float(y[L.S_V + 1]),
+                "knuckle": float(y[L.S_V + 2]),
+                "telescope": float(y[L.S_V + 4]),
+            },
+            tip=(float(out[L.O_TIP]), float(out[L.O_TIP + 1]), float(out[L.O_TIP + 2])),
+            tip_rigid=rigid,
+            payload=(float(out[L.O_PAYLOAD]), float(out[L.O_PAYLOAD + 1]), float(out[L.O_PAYLOAD + 2])),
+            alpha=alpha_s,
+            beta=beta_s,
+            wire_length=float(y[L.S_LW]),
+            flex_angle=float(y[L.S_Q + 3]),
+            pressures=pres,
+            spools=spools,
+            supply_pressure=float(out[L.O_SUPPLY_P]),
+            hydraulic_power=float(out[L.O_POWER]),
+            energy_drawn=float(y[L.S_E_SUPPLY]),
+            wire_tension=float(out[L.O_TENSION]),
+        )
+
+
+def swing_in_slew_frame(alpha: float, beta: float, theta_s: float) -> tuple[float, float]:
+    """World-frame swing angles (Eq. 2.101) to the angles a boom-mounted IMU reports."""
+    ux, uy, uz = math.sin(alpha), math.cos(alpha) * math.sin(beta), -math.cos(alpha) * math.cos(beta)
+    c, s = math.cos(theta_s), math.sin(theta_s)
+    sx, sy = c * ux + s * uy, -s * ux + c * uy
+    return math.asin(max(min(sx, 1.0), -1.0)), math.atan2(sy, -uz)
+
+
+def energy_terms(emu: CraneEmulator) -> dict[str, float]:
+    """Mechanical, payload, spring and oil energies of the current state (J).
+
+    Oil: a closed chamber with constant bulk modulus stores U = V (beta (exp(p/beta) - 1) - p),
+    the energy for which dU = -p dV along dp = -beta dV / V (the chamber law the kernel uses).
+    """
+    y = emu.y
+    P = emu.P.copy()
+    m_p = P[L.P_M_PAY]
+    P[L.P_M_PAY] = 0.0
+    w = _Work()
+    K.dynamics(y, P, emu.U, 0.0, *w.args())
+    lower = np.tril(w.M)
+    v = y[L.S_V : L.S_V + 5]
+    kin = 0.5 * float(np.sum((lower.T @ v) ** 2))
+    g = P[L.P_GRAVITY]
+    z = w.wk[K.W_Z_BODIES : K.W_Z_BODIES + 3]
+    grav = g * (P[L.P_M_MAIN] * z[0] + P[L.P_M_KNUCKLE] * z[1] + P[L.P_M_TEL] * z[2])
+    al, be, dal, dbe = y[L.S_ALPHA], y[L.S_BETA], y[L.S_DALPHA], y[L.S_DBETA]
+    lw, dlw = y[L.S_LW], y[L.S_DLW]
+    ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
+    u = np.array([sa, ca * sb, -ca * cb])
+    du = np.array([ca * dal, -sa * sb * dal + ca * cb * dbe, sa * cb * dal + ca * sb * dbe])
+    v_pay = w.out[L.O_TIP_VEL : L.O_TIP_VEL + 3] + lw * du + dlw * u
+    z_pay = w.out[L.O_TIP + 2] + lw * u[2]
+    beta = P[L.P_BETA]
+    oil = 0.0
+    for c, cyl in enumerate(emu.params.cylinders):
+        x = w.wk[K.W_CYL_X + c]
+        sb_ = L.S_CYL + c * L.CYL_STRIDE
+        va = cyl.v0a + cyl.area_a * max(x - cyl.x_min, 0.0)
+        vb = cyl.v0b + cyl.area_b * max(cyl.x_max - x, 0.0)
+        for vol, p in ((va, y[sb_ + L.C_PA]), (vb, y[sb_ + L.C_PB])):
+            oil += vol * (beta * math.expm1(p / beta) - p)
+    return {
+        "crane_kinetic": kin,
+        "crane_gravity": grav,
+        "flex_spring": 0.5 * P[L.P_K_FLEX] * y[L.S_Q + 3] ** 2,
+        "payload_kinetic": 0.5 * m_p * float(v_pay @ v_pay),
+        "payload_gravity": m_p * g * z_pay,
+        "oil": oil,
+    }

@@ -1,0 +1,268 @@
+"""Emulator parameters: read and validate the YAML, derive the kernel's flat parameter array.
+
+Geometry and strokes come from the crane file the emulator config names, so the emulator and
+the controller describe the same crane. Derived values (end-stop stiffness, flex damping)
+are computed here, once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from config import CONFIG_DIR, ConfigError, CraneConfig, Section, load_crane, load_yaml
+from plant_emulator import layout as L
+
+DEFAULT_EMULATOR = CONFIG_DIR / "emulator_hmf2020k4.yaml"
+LPM = 1.0 / 60000.0  # l/min -> m^3/s
+
+
+@dataclass
+class CylinderSpec:
+    name: str
+    area_a: float
+    area_b: float
+    qmax: float  # m^3/s
+    deadband_out: float
+    deadband_in: float
+    cbv_mode: int  # 0 none, 1 single (side a), 2 double
+    crack_a: float
+    crack_b: float
+    v0a: float
+    v0b: float
+    viscous: float
+    coulomb: float
+    x_min: float  # piston coordinate (slew: rack travel r * theta)
+    x_max: float
+
+    @property
+    def kff_out(self) -> float:
+        """The feedforward gain this cylinder implies: A_a / Qmax (s/m; slew: s/rad)."""
+        return self.area_a / self.qmax
+
+    @property
+    def kff_in(self) -> float:
+        return self.area_b / self.qmax
+
+
+@dataclass
+class EmulatorParams:
+    file: str
+    crane: CraneConfig
+    step_s: float
+    tick_s: float
+    stability_factor: float
+    cylinders: list[CylinderSpec]
+    values: dict[str, float]  # global kernel parameters by name
+    sensors: dict[str, float]
+    payload_mass: float
+    wire_length: float
+    flex_damping_ratio: float
+    stop_omega_h: float
+    stop_damping_ratio: float
+    overrides: dict = field(default_factory=dict)
+
+    @property
+    def substeps(self) -> int:
+        return round(self.tick_s / self.step_s)
+
+    def cylinder(self, name: str) -> CylinderSpec:
+        return self.cylinders[L.CYLINDERS.index(name)]
+
+    def array(self) -> np.ndarray:
+        """The kernel's parameter vector (end stops and damping filled in by the model)."""
+        p = np.zeros(L.N_PARAM)
+        for i, name in enumerate(L.GLOBAL_PARAMS):
+            p[i] = self.values[name]
+        for c, cyl in enumerate(self.cylinders):
+            base = L.P_CYL + c * L.PCYL_STRIDE
+            for j, name in enumerate(L.CYL_PARAMS):
+                if name in ("k_stop", "c_stop"):
+                    continue
+                p[base + j] = getattr(cyl, "cbv_mode" if name == "cbv_mode" else _CYL_ATTR[name])
+        return p
+
+
+_CYL_ATTR = {
+    "area_a": "area_a",
+    "area_b": "area_b",
+    "qmax": "qmax",
+    "db_out": "deadband_out",
+    "db_in": "deadband_in",
+    "cbv_mode": "cbv_mode",
+    "crack_a": "crack_a",
+    "crack_b": "crack_b",
+    "v0a": "v0a",
+    "v0b": "v0b",
+    "viscous": "viscous",
+    "coulomb": "coulomb",
+    "x_min": "x_min",
+    "x_max": "x_max",
+}
+
+
+def _pos(sec: Section, key: str, default=...) -> float:
+    return sec.number(key, default, lo=0.0, lo_open=True)
+
+
+def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
+    """Load and validate the emulator config; errors name the file and the key."""
+    path = Path(path)
+    root = Section(load_yaml(path), path)
+    root.reject_unknown(
+        (
+            "crane",
+            "numerics",
+            "oil",
+            "supply",
+            "cylinders",
+            "valves",
+            "bodies",
+            "flexibility",
+            "payload",
+            "end_stops",
+            "sensors",
+        )
+    )
+    crane_ref = root.string("crane")
+    crane_path = path.parent / crane_ref
+    if not crane_path.exists():
+        crane_path = CONFIG_DIR / crane_ref
+    if not crane_path.exists():
+        raise root.error("crane", f"crane file {crane_ref!r} not found")
+    crane = load_crane(crane_path)
+    g = crane.geometry
+
+    num = root.section("numerics")
+    oil = root.section("oil")
+    sup = root.section("supply")
+    val = root.section("valves")
+    bod = root.section("bodies")
+    flex = root.section("flexibility")
+    pay = root.section("payload")
+    stops = root.section("end_stops")
+    v: dict[str, float] = {}
+    v.update(l1=g.l1, l2=g.l2, l3=g.l3, l4=g.l4, l5=g.l5, l6=g.l6, pinion=g.slew_pinion_radius)
+    for prefix, lk in (("m", g.main), ("k", g.knuckle)):
+        for key in ("a", "b", "c", "d", "f", "g"):
+            v[prefix + key] = getattr(lk, key)
+        v[prefix + "off"] = lk.offset
+    v["beta"] = _pos(oil, "bulk_modulus")
+    v["p_tank"] = oil.number("tank_pressure", 0.0)
+    v["p_min"] = oil.number("min_pressure", -0.8e5, hi=0.0)
+    v["dp_lam"] = _pos(oil, "laminar_dp")
+    v["supply_mode"] = 0.0 if sup.string("mode", choices=("load_sensing", "constant_pressure")) == "load_sensing" else 1.0
+    v["ls_margin"] = _pos(sup, "ls_margin")
+    v["standby"] = sup.number("standby_pressure", lo=0.0)
+    v["p_const"] = _pos(sup, "constant_pressure")
+    v["p_relief"] = _pos(sup, "relief_pressure")
+    v["q_pump"] = _pos(sup, "max_flow_lpm") * LPM
+    v["tau_spool"] = _pos(val, "spool_time_constant")
+    v["p_set"] = _pos(val, "pressure_setting")
+    v["k_meter_out"] = _pos(val, "meter_out_ratio")
+    v["dp_cbv"] = _pos(val, "cbv_full_open_dp")
+    v["psi"] = _pos(val, "cbv_pilot_ratio")
+    v["q_cbv"] = _pos(val, "cbv_rated_flow_lpm") * LPM
+    v["tau_cbv"] = _pos(val, "cbv_time_constant")
+    v["v_smooth"] = _pos(val, "smoothing_velocity")
+    if v["ls_margin"] <= v["p_set"]:
+        raise sup.error("ls_margin", f"must exceed the compensator setting p_set = {v['p_set']:g} Pa")
+    v["j_col"] = _pos(bod, "slew_column_inertia")
+    mb = bod.section("main_boom")
+    com = mb.numbers("com", 2)
+    v.update(m_main=_pos(mb, "mass"), rm_main=com[0], zm_main=com[1], i_main=_pos(mb, "inertia"))
+    kb = bod.section("knuckle_boom")
+    com = kb.numbers("com", 2)
+    v.update(m_knuckle=_pos(kb, "mass"), rk_knuckle=com[0], zk_knuckle=com[1], i_knuckle=_pos(kb, "inertia"))
+    tb = bod.section("telescope")
+    v.update(
+        m_tel=_pos(tb, "mass"),
+        c_tel0=tb.number("com_at_zero"),
+        c_tel_gamma=tb.number("com_per_extension", lo=0.0, hi=1.0),
+        i_tel=_pos(tb, "inertia"),
+    )
+    v["flex_pivot"] = flex.number("pivot_from_knuckle_joint", lo=0.0, hi=g.l5)
+    v["k_flex"] = _pos(flex, "stiffness")
+    v["c_flex"] = 0.0  # from the damping ratio, by the model (needs the inertia)
+    v["m_pay"] = pay.number("mass", lo=0.0)
+    v["winch_rate"] = _pos(pay, "winch_max_rate")
+    v["winch_tau"] = _pos(pay, "winch_time_constant")
+    v["air_damping"] = pay.number("air_damping", 0.0, lo=0.0)
+    v["gravity"] = 9.81
+    v["friction_on"] = 1.0
+
+    cyl_sec = root.section("cylinders")
+    cylinders = []
+    for name in L.CYLINDERS:
+        c = cyl_sec.section(name)
+        c.reject_unknown(
+            (
+                "area_a",
+                "area_b",
+                "qmax_lpm",
+                "deadband_out",
+                "deadband_in",
+                "cbv",
+                "cbv_crack",
+                "dead_volume",
+                "viscous",
+                "coulomb",
+            )
+        )
+        act = crane.actuators[name]
+        scale = g.slew_pinion_radius if name == "slew" else 1.0
+        crack = c.numbers("cbv_crack", 2)
+        dead = c.numbers("dead_volume", 2)
+        if min(dead) <= 0:
+            raise c.error("dead_volume", "both dead volumes must be > 0")
+        cylinders.append(
+            CylinderSpec(
+                name=name,
+                area_a=_pos(c, "area_a"),
+                area_b=_pos(c, "area_b"),
+                qmax=_pos(c, "qmax_lpm") * LPM,
+                deadband_out=c.number("deadband_out", lo=0.0, hi=0.9),
+                deadband_in=c.number("deadband_in", lo=-0.9, hi=0.0),
+                cbv_mode={"none": 0, "single": 1, "double": 2}[
+                    c.string("cbv", choices=("none", "single", "double"))
+                ],
+                crack_a=crack[0],
+                crack_b=crack[1],
+                v0a=dead[0],
+                v0b=dead[1],
+                viscous=c.number("viscous", lo=0.0),
+                coulomb=c.number("coulomb", lo=0.0),
+                x_min=act.lower * scale,
+                x_max=act.upper * scale,
+            )
+        )
+    step = _pos(num, "step_s")
+    tick = _pos(num, "tick_s")
+    n = tick / step
+    if abs(n - round(n)) > 1e-9:
+        raise num.error("step_s", f"the tick {tick} s must be a whole number of steps of {step} s")
+    sensors = root.section("sensors")
+    return EmulatorParams(
+        file=str(path),
+        crane=crane,
+        step_s=step,
+        tick_s=tick,
+        stability_factor=_pos(num, "stability_factor"),
+        cylinders=cylinders,
+        values=v,
+        sensors={k: sensors.number(k) for k in sensors.names()},
+        payload_mass=v["m_pay"],
+        wire_length=_pos(pay, "wire_length"),
+        flex_damping_ratio=flex.number("damping_ratio", lo=0.0, hi=1.0),
+        stop_omega_h=stops.number("omega_h", lo=0.0, hi=0.5, lo_open=True),
+        stop_damping_ratio=stops.number("damping_ratio", lo=0.0, hi=2.0),
+    )
+
+
+def check_finite(params: EmulatorParams) -> None:
+    for k, val in params.values.items():
+        if not math.isfinite(val):
+            raise ConfigError(params.file, k, f"not a finite number: {val}")
