@@ -37,10 +37,15 @@ cylinders:
     deadband_out: 0.22          # Paper E Table 6
     deadband_in: -0.26
     cbv: double
-    cbv_crack: [120.0e5, 120.0e5]   # assumption: above any slew acceleration pressure
+    # assumption: a slew brake-valve setting (low crack, high pilot ratio, damped pilot) that
+    # opens with a few bar of drive pressure; with the main/knuckle setting the unloaded slew
+    # falls into a CBV limit cycle.
+    cbv_crack: [30.0e5, 30.0e5]
+    cbv_pilot_ratio: 10.0
+    cbv_time_constant: 0.05
     dead_volume: [0.0008, 0.0008]   # assumption: 0.8 l per side incl. hoses
-    viscous: 20.0e3             # N s/m at the rack; assumption
-    coulomb: 1.0e3              # N; assumption
+    viscous: 50.0e3             # N s/m at the rack; assumption: slew bearing and gear losses
+    coulomb: 8.0e3              # N at the rack (840 N m at the column); assumption
   main:
     area_a: 0.020106            # D 0.160 / d 0.100 (Paper C Table 1)
     area_b: 0.012252
@@ -49,6 +54,7 @@ cylinders:
     deadband_in: -0.22
     cbv: single                 # Paper A sec. 2: single CBV on main, on the load-holding side a
     cbv_crack: [220.0e5, 0.0]   # assumption: 1.7x the largest static load pressure (~128 bar)
+    cbv_pilot_ratio: 3.0        # assumption: a low ratio keeps lowering stable
     dead_volume: [0.001, 0.001]
     viscous: 150.0e3            # Paper D Table 6 (estimated on the HMF 2020K4)
     coulomb: 4.0e3
@@ -81,11 +87,14 @@ cylinders:
 valves:
   spool_time_constant: 0.04     # s; assumption: ~4 Hz proportional valve
   pressure_setting: 10.0e5      # p_set across the spool (Paper A sec. 3)
-  meter_out_ratio: 1.5          # assumption: meter-out area 1.5x meter-in
+  # assumption: meter-out notch 0.7x the meter-in area; with 1.5x the unloaded main boom
+  # lowered in a counterbalance-valve limit cycle (velocity ripple up to 70 %, see README)
+  meter_out_ratio: 0.7
   cbv_full_open_dp: 10.0e5      # Paper A sec. 3
   cbv_pilot_ratio: 4.0          # Paper F sec. 5 (telescope), assumption for the others
-  cbv_rated_flow_lpm: 70.0      # at the full-open pressure difference; Paper F sec. 5
-  cbv_time_constant: 0.01       # assumption
+  cbv_rated_flow_lpm: 70.0      # Paper F sec. 5 (telescope CBV)
+  cbv_rated_dp: 60.0e5          # assumption: pressure drop of the fully open CBV at rated flow
+  cbv_time_constant: 0.1        # assumption: damped pilot (a pilot orifice), for stability
   smoothing_velocity: 0.001     # m/s, Coulomb friction tanh smoothing (Paper D Table 6)
 
 bodies:

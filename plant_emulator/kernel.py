@@ -56,7 +56,9 @@ from plant_emulator.layout import (
     K_DB_IN,
     K_DB_OUT,
     K_K_STOP,
+    K_PSI,
     K_QMAX,
+    K_TAU_CBV,
     K_V0A,
     K_V0B,
     K_VISCOUS,
@@ -79,6 +81,7 @@ from plant_emulator.layout import (
     P_C_TEL_GAMMA,
     P_CYL,
     P_DP_CBV,
+    P_DP_CBV_RATED,
     P_DP_LAM,
     P_FLEX_PIVOT,
     P_FRICTION_ON,
@@ -108,14 +111,12 @@ from plant_emulator.layout import (
     P_P_SET,
     P_P_TANK,
     P_PINION,
-    P_PSI,
     P_Q_CBV,
     P_Q_PUMP,
     P_RK_KNUCKLE,
     P_RM_MAIN,
     P_STANDBY,
     P_SUPPLY_MODE,
-    P_TAU_CBV,
     P_TAU_SPOOL,
     P_V_SMOOTH,
     P_WINCH_RATE,
@@ -151,10 +152,10 @@ W_CYL_V = 3  # 4 piston velocities
 W_CYL_X = 7  # 4 piston positions (slew: rack travel)
 W_FRICTION_POWER = 11
 W_LAG_SPOOL = 12  # 4 per-tick factors exp(-h / tau_spool)
-W_LAG_CBV = 16  # 1 - exp(-h / tau_cbv)
-W_Z_BODIES = 17  # heights of the main boom, knuckle boom and telescope centres of mass
-W_FLOWS = 20  # 8 chamber flows, then their 8 pressure derivatives
-N_WORK = 36
+W_LAG_CBV = 16  # 4 per-tick factors 1 - exp(-h / tau_cbv)
+W_Z_BODIES = 20  # heights of the main boom, knuckle boom and telescope centres of mass
+W_FLOWS = 23  # 8 chamber flows, then their 8 pressure derivatives
+N_WORK = 39
 
 _FD = 1e-6  # step of the central difference for d2theta/dx2
 
@@ -201,7 +202,9 @@ def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ang, M, hvec, dm00, q_gra
     """Add one rigid body's terms to M, the velocity-product force and gravity."""
     for i in range(1, 5):
         for j in range(1, 5):
-            M[i, j] += m * (jr[k, i] * jr[k, j] + jz[k, i] * jz[k, j]) + inertia * ja[k, i] * ja[k, j]
+            M[i, j] += (
+                m * (jr[k, i] * jr[k, j] + jz[k, i] * jz[k, j]) + inertia * ja[k, i] * ja[k, j]
+            )
         hvec[i] += m * (jr[k, i] * ar + jz[k, i] * az) + inertia * ja[k, i] * aa
         dm00[i] += 2.0 * m * r * jr[k, i] - 2.0 * inertia * math.cos(ang) * math.sin(ang) * ja[k, i]
         q_grav[i] -= m * g * jz[k, i]
@@ -211,8 +214,27 @@ def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ang, M, hvec, dm00, q_gra
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _on_telescope(
-    row, along, slide, l6, c3, s3, er, ez, jer1, jez1, jer2, jez2, d1, dk, ar_e, az_e, avp3,
-    ad3, vt, jr, jz,
+    row,
+    along,
+    slide,
+    l6,
+    c3,
+    s3,
+    er,
+    ez,
+    jer1,
+    jez1,
+    jer2,
+    jez2,
+    d1,
+    dk,
+    ar_e,
+    az_e,
+    avp3,
+    ad3,
+    vt,
+    jr,
+    jz,
 ):
     """A point of the telescope at ``along`` (moving ``slide`` per metre of x_t) from pivot E:
     fills its Jacobian row, returns its position and velocity-product acceleration."""
@@ -338,21 +360,97 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     # telescope centre of mass: E + R(a3) (c0 + gamma xt, -l6); tip: E + R(a3) (l5 - sE + xt, -l6)
     gam = P[P_C_TEL_GAMMA]
     r_t, z_t, ar_t, az_t = _on_telescope(
-        2, P[P_C_TEL0] + gam * xt, gam, P[P_L6], c3, s3, er, ez, jer1, jez1, jer2, jez2,
-        d1, dk, ar_e, az_e, avp3, ad3, vt, jr, jz,
+        2,
+        P[P_C_TEL0] + gam * xt,
+        gam,
+        P[P_L6],
+        c3,
+        s3,
+        er,
+        ez,
+        jer1,
+        jez1,
+        jer2,
+        jez2,
+        d1,
+        dk,
+        ar_e,
+        az_e,
+        avp3,
+        ad3,
+        vt,
+        jr,
+        jz,
     )
     r_tip, z_tip, ar_tip, az_tip = _on_telescope(
-        4, P[P_L5] - se + xt, 1.0, P[P_L6], c3, s3, er, ez, jer1, jez1, jer2, jez2,
-        d1, dk, ar_e, az_e, avp3, ad3, vt, jr, jz,
+        4,
+        P[P_L5] - se + xt,
+        1.0,
+        P[P_L6],
+        c3,
+        s3,
+        er,
+        ez,
+        jer1,
+        jez1,
+        jer2,
+        jez2,
+        d1,
+        dk,
+        ar_e,
+        az_e,
+        avp3,
+        ad3,
+        vt,
+        jr,
+        jz,
     )
     wk[W_Z_BODIES] = z_m
     wk[W_Z_BODIES + 1] = z_kb
     wk[W_Z_BODIES + 2] = z_t
     # rigid-body terms
     M[0, 0] = P[P_J_COL]
-    _body(0, P[P_M_MAIN], P[P_I_MAIN], r_m, z_m, jr, jz, ja, ar_m, az_m, avp1, a1, M, hvec, dm00, rhs, g)
-    _body(1, P[P_M_KNUCKLE], P[P_I_KNUCKLE], r_kb, z_kb, jr, jz, ja, ar_kb, az_kb, avp2, a2, M, hvec, dm00, rhs, g)
-    _body(2, P[P_M_TEL], P[P_I_TEL], r_t, z_t, jr, jz, ja, ar_t, az_t, avp3, a3, M, hvec, dm00, rhs, g)
+    _body(
+        0,
+        P[P_M_MAIN],
+        P[P_I_MAIN],
+        r_m,
+        z_m,
+        jr,
+        jz,
+        ja,
+        ar_m,
+        az_m,
+        avp1,
+        a1,
+        M,
+        hvec,
+        dm00,
+        rhs,
+        g,
+    )
+    _body(
+        1,
+        P[P_M_KNUCKLE],
+        P[P_I_KNUCKLE],
+        r_kb,
+        z_kb,
+        jr,
+        jz,
+        ja,
+        ar_kb,
+        az_kb,
+        avp2,
+        a2,
+        M,
+        hvec,
+        dm00,
+        rhs,
+        g,
+    )
+    _body(
+        2, P[P_M_TEL], P[P_I_TEL], r_t, z_t, jr, jz, ja, ar_t, az_t, avp3, a3, M, hvec, dm00, rhs, g
+    )
     # slew: d/dt(M00 ws) -> h0 = dM00/dt ws; planar: -1/2 ws^2 dM00/dq (centrifugal)
     dm00_dt = 0.0
     for i in range(1, 5):
@@ -397,7 +495,9 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         friction_power += fr * v_c
         if h_imp > 0.0:
             th = math.tanh(v_c / P[P_V_SMOOTH])
-            c_lin = fric_on * (P[base + K_VISCOUS] + P[base + K_COULOMB] * (1.0 - th * th) / P[P_V_SMOOTH])
+            c_lin = fric_on * (
+                P[base + K_VISCOUS] + P[base + K_COULOMB] * (1.0 - th * th) / P[P_V_SMOOTH]
+            )
             lever = P[P_PINION] if c == 0 else 1.0
             M[coord, coord] += h_imp * c_lin * lever * lever
         if x_c < P[base + K_X_MIN]:
@@ -440,7 +540,10 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         fsx = cs * fx + ss * fy
         fsy = -ss * fx + cs * fy
         tension0 = m_p * (
-            g * ca * cb + lw * (dal * dal + ca * ca * dbe * dbe) - lw_dd - (ux * avx + uy * avy + uz * avz)
+            g * ca * cb
+            + lw * (dal * dal + ca * ca * dbe * dbe)
+            - lw_dd
+            - (ux * avx + uy * avy + uz * avz)
         ) + (ux * fsx + uy * fsy + uz * fz)
         # ju = u . J_tip (slew frame): column 0 is (0, r_tip, 0)
         ju0 = uy * r_tip
@@ -468,7 +571,12 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         ay = ss * atx + cs * aty - fy / m_p
         az = atz - fz / m_p
         wk[W_ALPHA_DD] = (
-            -ca * ax + sa * sb * ay - sa * cb * az - 2.0 * dal * dlw - sa * ca * dbe * dbe * lw - g * sa * cb
+            -ca * ax
+            + sa * sb * ay
+            - sa * cb * az
+            - 2.0 * dal * dlw
+            - sa * ca * dbe * dbe * lw
+            - g * sa * cb
         ) / lw - P[P_AIR_DAMPING] * dal
         wk[W_BETA_DD] = (
             -cb * ay - sb * az + 2.0 * sa * dal * dbe * lw - 2.0 * ca * dbe * dlw - g * sb
@@ -541,7 +649,7 @@ def cbv_targets(y, P, c):
     base = P_CYL + c * PCYL_STRIDE
     sb = S_CYL + c * CYL_STRIDE
     pa, pb = y[sb + C_PA], y[sb + C_PB]
-    psi = P[P_PSI]
+    psi = P[base + K_PSI]
     ta = min(max((pa + psi * pb - P[base + K_CRACK_A]) / P[P_DP_CBV], 0.0), 1.0)
     tb = min(max((pb + psi * pa - P[base + K_CRACK_B]) / P[P_DP_CBV], 0.0), 1.0)
     return ta, tb
@@ -578,7 +686,7 @@ def chamber_flows(y, P, U, fl, out):
     p_tank = P[P_P_TANK]
     pump_flow = 0.0
     k_mo = P[P_K_METER_OUT] / math.sqrt(p_set)
-    k_cbv_full = P[P_Q_CBV] / math.sqrt(P[P_DP_CBV])
+    k_cbv_full = P[P_Q_CBV] / math.sqrt(P[P_DP_CBV_RATED])
     for c in range(N_CYL):
         base = P_CYL + c * PCYL_STRIDE
         sb = S_CYL + c * CYL_STRIDE
@@ -645,8 +753,8 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
             cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
             y[sb + C_SPOOL] = cmd + (y[sb + C_SPOOL] - cmd) * wk[W_LAG_SPOOL + c]
         ta, tb = cbv_targets(y, P, c)
-        y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV]
-        y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV]
+        y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV + c]
+        y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV + c]
     # 3. chamber pressures, linearly implicit in the orifice flows, with the new velocities
     fl = wk[W_FLOWS : W_FLOWS + 16]
     power = chamber_flows(y, P, U, fl, out)
@@ -686,8 +794,9 @@ def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
             cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
             dy[sb + C_SPOOL] = (cmd - y[sb + C_SPOOL]) / (P[P_TAU_SPOOL] * U[U_SLOW + c])
         ta, tb = cbv_targets(y, P, c)
-        dy[sb + C_CBVA] = (ta - y[sb + C_CBVA]) / P[P_TAU_CBV]
-        dy[sb + C_CBVB] = (tb - y[sb + C_CBVB]) / P[P_TAU_CBV]
+        tau_cbv = P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV]
+        dy[sb + C_CBVA] = (ta - y[sb + C_CBVA]) / tau_cbv
+        dy[sb + C_CBVB] = (tb - y[sb + C_CBVB]) / tau_cbv
     fl = wk[W_FLOWS : W_FLOWS + 16]
     dy[S_E_SUPPLY] = chamber_flows(y, P, U, fl, out)
     beta = P[P_BETA]
@@ -704,6 +813,6 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """n sub-steps of h with the inputs U held: one controller tick in one call."""
     for c in range(N_CYL):
         wk[W_LAG_SPOOL + c] = math.exp(-h / (P[P_TAU_SPOOL] * U[U_SLOW + c]))
-    wk[W_LAG_CBV] = 1.0 - math.exp(-h / P[P_TAU_CBV])
+        wk[W_LAG_CBV + c] = 1.0 - math.exp(-h / P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV])
     for _ in range(n):
         substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)

@@ -104,7 +104,8 @@ P_WINCH_TAU = 57
 P_AIR_DAMPING = 58
 P_GRAVITY = 59
 P_FRICTION_ON = 60
-P_CYL = 61
+P_DP_CBV_RATED = 61
+P_CYL = 62
 # per-cylinder block, offset P_CYL + cylinder * PCYL_STRIDE
 K_AREA_A = 0
 K_AREA_B = 1
@@ -122,7 +123,9 @@ K_X_MIN = 12
 K_X_MAX = 13
 K_K_STOP = 14
 K_C_STOP = 15
-PCYL_STRIDE = 16
+K_PSI = 16
+K_TAU_CBV = 17
+PCYL_STRIDE = 18
 N_PARAM = P_CYL + N_CYL * PCYL_STRIDE
 GLOBAL_PARAMS = (
     "l1",
@@ -186,6 +189,7 @@ GLOBAL_PARAMS = (
     "air_damping",
     "gravity",
     "friction_on",
+    "dp_cbv_rated",
 )
 CYL_PARAMS = (
     "area_a",
@@ -204,6 +208,8 @@ CYL_PARAMS = (
     "x_max",
     "k_stop",
     "c_stop",
+    "psi",
+    "tau_cbv",
 )
 
 # ---- outputs of the last sub-step ---------------------------------------------------------------

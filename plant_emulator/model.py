@@ -62,7 +62,18 @@ class _Work:
     out: np.ndarray = field(default_factory=lambda: np.zeros(L.N_OUT))
 
     def args(self):
-        return (self.wk, self.M, self.rhs, self.jr, self.jz, self.ja, self.hvec, self.dm00, self.qdd, self.out)
+        return (
+            self.wk,
+            self.M,
+            self.rhs,
+            self.jr,
+            self.jz,
+            self.ja,
+            self.hvec,
+            self.dm00,
+            self.qdd,
+            self.out,
+        )
 
 
 class CraneEmulator:
@@ -103,7 +114,7 @@ class CraneEmulator:
         self.sensors = SensorModel(p, seed=int(p.sensors.get("seed", 0)))
         self._gust_ticks = 0
         self._gust = (0.0, 0.0, 0.0)
-        self.reset()
+        self.reset(payload_mass=min(max(p.payload_mass, payload_range[0]), payload_range[1]))
 
     # ---- set-up -------------------------------------------------------------------------------
     def _mass_matrix(self, y: np.ndarray) -> np.ndarray:
@@ -153,7 +164,9 @@ class CraneEmulator:
                                 w = math.sqrt(self._oil_stiffness(c, x) / m_eq)
                                 if w > worst:
                                     worst = w
-                                    where = f"{cyl.name} cylinder at {x:.3g} with {m_pay:g} kg payload"
+                                    where = (
+                                        f"{cyl.name} cylinder at {x:.3g} with {m_pay:g} kg payload"
+                                    )
         self.P[L.P_M_PAY] = saved
         return worst, where
 
@@ -166,7 +179,7 @@ class CraneEmulator:
             self.P[base + L.K_K_STOP] = k
             self.P[base + L.K_C_STOP] = 2.0 * self.params.stop_damping_ratio * math.sqrt(k * m)
 
-    # ---- reset --------------------------------------------------------------------------------------
+    # ---- reset ----
     def reset(
         self,
         pose: Mapping[str, float] | None = None,
@@ -184,7 +197,9 @@ class CraneEmulator:
             v = float(pose[a])
             spec = crane.actuators[a]
             if not spec.lower <= v <= spec.upper:
-                raise ValueError(f"reset pose: {a} = {v:g} is outside [{spec.lower:g}, {spec.upper:g}]")
+                raise ValueError(
+                    f"reset pose: {a} = {v:g} is outside [{spec.lower:g}, {spec.upper:g}]"
+                )
             q.append(v)
         m_pay = self.params.payload_mass if payload_mass is None else float(payload_mass)
         lo, hi = self._payload_range
@@ -225,7 +240,9 @@ class CraneEmulator:
         if self._flex_damping:
             inv = np.linalg.inv(self._mass_matrix(y))
             i_eff = 1.0 / inv[3, 3]
-            self.P[L.P_C_FLEX] = 2.0 * self.params.flex_damping_ratio * math.sqrt(self.P[L.P_K_FLEX] * i_eff)
+            self.P[L.P_C_FLEX] = (
+                2.0 * self.params.flex_damping_ratio * math.sqrt(self.P[L.P_K_FLEX] * i_eff)
+            )
         else:
             self.P[L.P_C_FLEX] = 0.0
         self.y = y
@@ -233,7 +250,7 @@ class CraneEmulator:
         self.sensors.reset(seed)
         self.tick = 0
 
-    # ---- disturbances and faults ----------------------------------------------------------------------
+    # ---- disturbances and faults ----
     def payload_impulse(self, impulse: Sequence[float]) -> None:
         """Apply an impulse (N s, world x y z) to the payload over the next tick."""
         self.wind_gust([i / self.params.tick_s for i in impulse], self.params.tick_s)
@@ -254,7 +271,7 @@ class CraneEmulator:
     def supply_loss(self, lost: bool = True) -> None:
         self.U[L.U_SUPPLY_OK] = 0.0 if lost else 1.0
 
-    # ---- the tick -------------------------------------------------------------------------------------
+    # ---- the tick ----
     def step(self, commands: Sequence[float]) -> tuple[SensorSample, GroundTruth]:
         """Hold ``commands`` (slew, main, knuckle, telescope[, winch]; -1..1) for one tick."""
         U = self.U
@@ -303,7 +320,11 @@ class CraneEmulator:
             },
             tip=(float(out[L.O_TIP]), float(out[L.O_TIP + 1]), float(out[L.O_TIP + 2])),
             tip_rigid=rigid,
-            payload=(float(out[L.O_PAYLOAD]), float(out[L.O_PAYLOAD + 1]), float(out[L.O_PAYLOAD + 2])),
+            payload=(
+                float(out[L.O_PAYLOAD]),
+                float(out[L.O_PAYLOAD + 1]),
+                float(out[L.O_PAYLOAD + 2]),
+            ),
             alpha=alpha_s,
             beta=beta_s,
             wire_length=float(y[L.S_LW]),
@@ -319,7 +340,11 @@ class CraneEmulator:
 
 def swing_in_slew_frame(alpha: float, beta: float, theta_s: float) -> tuple[float, float]:
     """World-frame swing angles (Eq. 2.101) to the angles a boom-mounted IMU reports."""
-    ux, uy, uz = math.sin(alpha), math.cos(alpha) * math.sin(beta), -math.cos(alpha) * math.cos(beta)
+    ux, uy, uz = (
+        math.sin(alpha),
+        math.cos(alpha) * math.sin(beta),
+        -math.cos(alpha) * math.cos(beta),
+    )
     c, s = math.cos(theta_s), math.sin(theta_s)
     sx, sy = c * ux + s * uy, -s * ux + c * uy
     return math.asin(max(min(sx, 1.0), -1.0)), math.atan2(sy, -uz)

@@ -35,6 +35,8 @@ class CylinderSpec:
     v0b: float
     viscous: float
     coulomb: float
+    pilot_ratio: float
+    cbv_time_constant: float
     x_min: float  # piston coordinate (slew: rack travel r * theta)
     x_max: float
 
@@ -101,6 +103,8 @@ _CYL_ATTR = {
     "coulomb": "coulomb",
     "x_min": "x_min",
     "x_max": "x_max",
+    "psi": "pilot_ratio",
+    "tau_cbv": "cbv_time_constant",
 }
 
 
@@ -154,7 +158,11 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
     v["p_tank"] = oil.number("tank_pressure", 0.0)
     v["p_min"] = oil.number("min_pressure", -0.8e5, hi=0.0)
     v["dp_lam"] = _pos(oil, "laminar_dp")
-    v["supply_mode"] = 0.0 if sup.string("mode", choices=("load_sensing", "constant_pressure")) == "load_sensing" else 1.0
+    v["supply_mode"] = (
+        0.0
+        if sup.string("mode", choices=("load_sensing", "constant_pressure")) == "load_sensing"
+        else 1.0
+    )
     v["ls_margin"] = _pos(sup, "ls_margin")
     v["standby"] = sup.number("standby_pressure", lo=0.0)
     v["p_const"] = _pos(sup, "constant_pressure")
@@ -166,17 +174,25 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
     v["dp_cbv"] = _pos(val, "cbv_full_open_dp")
     v["psi"] = _pos(val, "cbv_pilot_ratio")
     v["q_cbv"] = _pos(val, "cbv_rated_flow_lpm") * LPM
+    v["dp_cbv_rated"] = _pos(val, "cbv_rated_dp")
     v["tau_cbv"] = _pos(val, "cbv_time_constant")
     v["v_smooth"] = _pos(val, "smoothing_velocity")
     if v["ls_margin"] <= v["p_set"]:
-        raise sup.error("ls_margin", f"must exceed the compensator setting p_set = {v['p_set']:g} Pa")
+        raise sup.error(
+            "ls_margin", f"must exceed the compensator setting p_set = {v['p_set']:g} Pa"
+        )
     v["j_col"] = _pos(bod, "slew_column_inertia")
     mb = bod.section("main_boom")
     com = mb.numbers("com", 2)
     v.update(m_main=_pos(mb, "mass"), rm_main=com[0], zm_main=com[1], i_main=_pos(mb, "inertia"))
     kb = bod.section("knuckle_boom")
     com = kb.numbers("com", 2)
-    v.update(m_knuckle=_pos(kb, "mass"), rk_knuckle=com[0], zk_knuckle=com[1], i_knuckle=_pos(kb, "inertia"))
+    v.update(
+        m_knuckle=_pos(kb, "mass"),
+        rk_knuckle=com[0],
+        zk_knuckle=com[1],
+        i_knuckle=_pos(kb, "inertia"),
+    )
     tb = bod.section("telescope")
     v.update(
         m_tel=_pos(tb, "mass"),
@@ -210,6 +226,8 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
                 "dead_volume",
                 "viscous",
                 "coulomb",
+                "cbv_pilot_ratio",
+                "cbv_time_constant",
             )
         )
         act = crane.actuators[name]
@@ -235,6 +253,8 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
                 v0b=dead[1],
                 viscous=c.number("viscous", lo=0.0),
                 coulomb=c.number("coulomb", lo=0.0),
+                pilot_ratio=c.number("cbv_pilot_ratio", v["psi"], lo=0.0, lo_open=True),
+                cbv_time_constant=c.number("cbv_time_constant", v["tau_cbv"], lo=0.0, lo_open=True),
                 x_min=act.lower * scale,
                 x_max=act.upper * scale,
             )

@@ -14,12 +14,8 @@ import numpy as np
 
 STROKES = ("main_stroke", "knuckle_stroke", "telescope_stroke")
 PRESSURES = tuple(f"p_{a}_{s}" for a in ("slew", "main", "knuckle", "telescope") for s in "ab")
-CHANNELS = (
-    ("slew_angle", *STROKES)
-    + PRESSURES
-    + ("imu_alpha", "imu_beta", "wire_length")
-    + tuple(f"spool_{a}" for a in ("slew", "main", "knuckle", "telescope"))
-)
+SPOOLS = tuple(f"spool_{a}" for a in ("slew", "main", "knuckle", "telescope"))
+CHANNELS = ("slew_angle", *STROKES, *PRESSURES, "imu_alpha", "imu_beta", "wire_length", *SPOOLS)
 
 
 @dataclass(frozen=True)
@@ -78,14 +74,19 @@ class SensorModel:
     @staticmethod
     def _check(channel: str) -> None:
         if channel not in CHANNELS:
-            raise ValueError(f"unknown sensor channel {channel!r} (channels: {', '.join(CHANNELS)})")
+            raise ValueError(
+                f"unknown sensor channel {channel!r} (channels: {', '.join(CHANNELS)})"
+            )
 
     def sample(self, truth, tick: int) -> SensorSample:
         rng = self._rng
         # IMU drift: a bounded random walk (the seed saw up to about 0.02 rad)
         step = self._drift_rate * math.sqrt(self._dt)
         for i in range(2):
-            self._drift[i] = min(max(self._drift[i] + step * rng.standard_normal(), -self._drift_limit), self._drift_limit)
+            self._drift[i] = min(
+                max(self._drift[i] + step * rng.standard_normal(), -self._drift_limit),
+                self._drift_limit,
+            )
         raw = {
             "slew_angle": truth.actuators["slew"],
             "main_stroke": truth.actuators["main"],
