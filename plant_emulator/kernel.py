@@ -188,17 +188,47 @@ def linkage(x, p, i0):
     return theta, dtheta
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def linkage_cs(x, p, i0):
+    """cos theta, sin theta and dtheta/dx of a linkage, without an inverse trig function.
+
+    theta = theta_d + theta_e - offset (Eq. 2.53 / 2.60) with cos theta_d and cos theta_e
+    known, so cos and sin of theta follow from the angle-sum identities; the dynamics only
+    ever needs cos, sin and the derivative.
+    """
+    a, b, c, d, f, g, off = p[i0], p[i0 + 1], p[i0 + 2], p[i0 + 3], p[i0 + 4], p[i0 + 5], p[i0 + 6]
+    cta = (a * a + c * c - b * b) / (2.0 * a * c)
+    sta = math.sqrt(1.0 - cta * cta)
+    zb = min(max((a * a + d * d - x * x) / (2.0 * a * d), -1.0), 1.0)
+    stb = math.sqrt(max(1.0 - zb * zb, 1e-12))
+    ctc = cta * zb + sta * stb
+    stc = sta * zb - cta * stb
+    le = math.sqrt(c * c + d * d - 2.0 * c * d * ctc)
+    zd = min(max((le * le + g * g - f * f) / (2.0 * le * g), -1.0), 1.0)
+    ze = min(max((b * b + le * le - x * x) / (2.0 * b * le), -1.0), 1.0)
+    sd = math.sqrt(max(1.0 - zd * zd, 1e-12))
+    se = math.sqrt(max(1.0 - ze * ze, 1e-12))
+    c_de = zd * ze - sd * se  # cos(theta_d + theta_e)
+    s_de = sd * ze + zd * se
+    co, so = math.cos(off), math.sin(off)
+    dtb = x / (a * d * stb)
+    dle = -c * d * stc * dtb / le
+    dzd = (le * le - g * g + f * f) / (2.0 * le * le * g) * dle
+    dze = (le * le - b * b + x * x) / (2.0 * b * le * le) * dle - x / (b * le)
+    return c_de * co + s_de * so, s_de * co - c_de * so, -dzd / sd - dze / se
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def linkage2(x, p, i0):
-    """theta, dtheta/dx and d2theta/dx2 (the last by a forward difference of the first; it
-    only enters the velocity-product term dd theta * x_dot^2, tiny at cylinder speeds)."""
-    theta, d1 = linkage(x, p, i0)
-    _, dp = linkage(x + _FD, p, i0)
-    return theta, d1, (dp - d1) / _FD
+    """cos theta, sin theta, dtheta/dx and d2theta/dx2 (the last by a forward difference of
+    the first; it only enters the velocity-product term d2theta * x_dot^2)."""
+    c, s, d1 = linkage_cs(x, p, i0)
+    _, _, dp = linkage_cs(x + _FD, p, i0)
+    return c, s, d1, (dp - d1) / _FD
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
-def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ang, M, hvec, dm00, q_grav, g):
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ca, sa, M, hvec, dm00, q_grav, g):
     """Add one rigid body's terms to M, the velocity-product force and gravity."""
     for i in range(1, 5):
         for j in range(1, 5):
@@ -206,13 +236,12 @@ def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ang, M, hvec, dm00, q_gra
                 m * (jr[k, i] * jr[k, j] + jz[k, i] * jz[k, j]) + inertia * ja[k, i] * ja[k, j]
             )
         hvec[i] += m * (jr[k, i] * ar + jz[k, i] * az) + inertia * ja[k, i] * aa
-        dm00[i] += 2.0 * m * r * jr[k, i] - 2.0 * inertia * math.cos(ang) * math.sin(ang) * ja[k, i]
+        dm00[i] += 2.0 * m * r * jr[k, i] - 2.0 * inertia * ca * sa * ja[k, i]
         q_grav[i] -= m * g * jz[k, i]
-    ca = math.cos(ang)
     M[0, 0] += m * r * r + inertia * ca * ca
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _on_telescope(
     row,
     along,
@@ -290,19 +319,17 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     g = P[P_GRAVITY]
     ths, xm, xk, phi, xt = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3], y[S_Q + 4]
     ws, vm, vk, vphi, vt = y[S_V], y[S_V + 1], y[S_V + 2], y[S_V + 3], y[S_V + 4]
-    a1, d1, dd1 = linkage2(xm, P, P_MA)
-    tk, dk, ddk = linkage2(xk, P, P_KA)
-    a2 = a1 + tk
-    a3 = a2 + phi
+    c1, s1, d1, dd1 = linkage2(xm, P, P_MA)
+    ck, sk, dk, ddk = linkage2(xk, P, P_KA)
+    c2, s2 = c1 * ck - s1 * sk, s1 * ck + c1 * sk  # a2 = theta_m + theta_k
+    cp, sp = math.cos(phi), math.sin(phi)
+    c3, s3 = c2 * cp - s2 * sp, s2 * cp + c2 * sp  # a3 = a2 + phi
     ad1 = d1 * vm
     ad2 = ad1 + dk * vk
     ad3 = ad2 + vphi
     avp1 = dd1 * vm * vm
     avp2 = avp1 + ddk * vk * vk
     avp3 = avp2
-    c1, s1 = math.cos(a1), math.sin(a1)
-    c2, s2 = math.cos(a2), math.sin(a2)
-    c3, s3 = math.cos(a3), math.sin(a3)
     for i in range(5):
         rhs[i] = 0.0
         hvec[i] = 0.0
@@ -422,7 +449,8 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         ar_m,
         az_m,
         avp1,
-        a1,
+        c1,
+        s1,
         M,
         hvec,
         dm00,
@@ -441,7 +469,8 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         ar_kb,
         az_kb,
         avp2,
-        a2,
+        c2,
+        s2,
         M,
         hvec,
         dm00,
@@ -449,7 +478,24 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         g,
     )
     _body(
-        2, P[P_M_TEL], P[P_I_TEL], r_t, z_t, jr, jz, ja, ar_t, az_t, avp3, a3, M, hvec, dm00, rhs, g
+        2,
+        P[P_M_TEL],
+        P[P_I_TEL],
+        r_t,
+        z_t,
+        jr,
+        jz,
+        ja,
+        ar_t,
+        az_t,
+        avp3,
+        c3,
+        s3,
+        M,
+        hvec,
+        dm00,
+        rhs,
+        g,
     )
     # slew: d/dt(M00 ws) -> h0 = dM00/dt ws; planar: -1/2 ws^2 dM00/dq (centrifugal)
     dm00_dt = 0.0
@@ -587,7 +633,7 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     out[O_TENSION] = tension
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _comp(dp, p_set, dp_lam):
     """Pressure-compensated flow fraction for a supply margin dp (Eq. 2.1-2.5), and d/d(dp)."""
     if dp <= 0.0:
@@ -600,7 +646,7 @@ def _comp(dp, p_set, dp_lam):
     return 1.0, 0.0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _orifice(dp, k, dp_lam):
     """Turbulent orifice Q = k sqrt(dp), laminar (linear) below dp_lam; returns Q and dQ/ddp."""
     if dp >= dp_lam:
@@ -613,14 +659,14 @@ def _orifice(dp, k, dp_lam):
     return kl * dp, kl
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _series(k1, k2):
     if k1 <= 0.0 or k2 <= 0.0:
         return 0.0
     return k1 * k2 / math.sqrt(k1 * k1 + k2 * k2)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _opening(y, P, base):
     """Spool opening beyond the overlap, 0..1, and the direction (+1 P->A, -1 P->B, 0)."""
     s = y
@@ -631,7 +677,7 @@ def _opening(y, P, base):
     return 0.0, 0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _piston(y, P, c):
     """Position and velocity of cylinder c's piston (slew: rack travel r theta_s)."""
     if c == 0:
@@ -643,7 +689,7 @@ def _piston(y, P, c):
     return y[S_Q + 4], y[S_V + 4]
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def cbv_targets(y, P, c):
     """Counterbalance valve openings the pilot pressures ask for, Eq. 2.6-2.7 (0..1)."""
     base = P_CYL + c * PCYL_STRIDE
@@ -656,9 +702,10 @@ def cbv_targets(y, P, c):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def chamber_flows(y, P, U, fl, out):
-    """Net flow into each chamber (fl[2c], fl[2c+1]) and its derivative with respect to the
-    chamber pressure (fl[8+2c], fl[9+2c], always <= 0), from the spools, CBVs and supply."""
+def chamber_flows(y, P, U, wk, out):
+    """Net flow into each chamber (wk[W_FLOWS + 2c + side]) and its derivative with respect to
+    the chamber pressure (wk[W_FLOWS + 8 + 2c + side], always <= 0), from the spools, CBVs and
+    the supply; returns the hydraulic power drawn from the supply."""
     p_set = P[P_P_SET]
     dp_lam = P[P_DP_LAM]
     demand = 0.0
@@ -714,15 +761,15 @@ def chamber_flows(y, P, U, fl, out):
                 q_out, dq_out = _orifice(p - p_tank, k_eff, dp_lam)
                 q = -q_out
                 dq = -dq_out
-            fl[2 * c + side] = q
-            fl[8 + 2 * c + side] = dq
+            wk[W_FLOWS + 2 * c + side] = q
+            wk[W_FLOWS + 8 + 2 * c + side] = dq
     out[O_SUPPLY_P] = ps
     out[O_FLOW] = pump_flow
     out[O_POWER] = ps * pump_flow
     return ps * pump_flow
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _volumes(y, P, c):
     base = P_CYL + c * PCYL_STRIDE
     x_c, v_c = _piston(y, P, c)
@@ -756,18 +803,20 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV + c]
         y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV + c]
     # 3. chamber pressures, linearly implicit in the orifice flows, with the new velocities
-    fl = wk[W_FLOWS : W_FLOWS + 16]
-    power = chamber_flows(y, P, U, fl, out)
-    beta = P[P_BETA]
+    power = chamber_flows(y, P, U, wk, out)
+    hb = h * P[P_BETA]
+    p_min = P[P_P_MIN]
     for c in range(N_CYL):
         va, vb, rate_a, rate_b = _volumes(y, P, c)
-        sb = S_CYL + c * CYL_STRIDE
-        for side in range(2):
-            idx = sb + (C_PA if side == 0 else C_PB)
-            gain = h * beta / (va if side == 0 else vb)
-            rate = rate_a if side == 0 else rate_b
-            p_new = y[idx] + gain * (fl[2 * c + side] - rate) / (1.0 - gain * fl[8 + 2 * c + side])
-            y[idx] = max(p_new, P[P_P_MIN])
+        ia = S_CYL + c * CYL_STRIDE + C_PA
+        ib = S_CYL + c * CYL_STRIDE + C_PB
+        fa = W_FLOWS + 2 * c
+        ga = hb / va
+        gb = hb / vb
+        pa = y[ia] + ga * (wk[fa] - rate_a) / (1.0 - ga * wk[fa + 8])
+        pb = y[ib] + gb * (wk[fa + 1] - rate_b) / (1.0 - gb * wk[fa + 9])
+        y[ia] = pa if pa > p_min else p_min
+        y[ib] = pb if pb > p_min else p_min
     y[S_E_SUPPLY] += h * power
     y[S_TIME] += h
 
@@ -797,14 +846,13 @@ def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         tau_cbv = P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV]
         dy[sb + C_CBVA] = (ta - y[sb + C_CBVA]) / tau_cbv
         dy[sb + C_CBVB] = (tb - y[sb + C_CBVB]) / tau_cbv
-    fl = wk[W_FLOWS : W_FLOWS + 16]
-    dy[S_E_SUPPLY] = chamber_flows(y, P, U, fl, out)
+    dy[S_E_SUPPLY] = chamber_flows(y, P, U, wk, out)
     beta = P[P_BETA]
     for c in range(N_CYL):
         va, vb, rate_a, rate_b = _volumes(y, P, c)
         sb = S_CYL + c * CYL_STRIDE
-        dy[sb + C_PA] = beta / va * (fl[2 * c] - rate_a)
-        dy[sb + C_PB] = beta / vb * (fl[2 * c + 1] - rate_b)
+        dy[sb + C_PA] = beta / va * (wk[W_FLOWS + 2 * c] - rate_a)
+        dy[sb + C_PB] = beta / vb * (wk[W_FLOWS + 2 * c + 1] - rate_b)
     dy[S_TIME] = 1.0
 
 
@@ -816,3 +864,15 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         wk[W_LAG_CBV + c] = 1.0 - math.exp(-h / P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV])
     for _ in range(n):
         substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def rigid_tip(y, P):
+    """Where the tip would be with the flex spring undeflected (Eq. 2.73-2.75, exact linkage)."""
+    c1, s1, _ = linkage_cs(y[S_Q + 1], P, P_MA)
+    ck, sk, _ = linkage_cs(y[S_Q + 2], P, P_KA)
+    c2, s2 = c1 * ck - s1 * sk, s1 * ck + c1 * sk
+    reach = P[P_L5] + y[S_Q + 4]
+    r = -P[P_L1] + P[P_L3] * c1 - P[P_L4] * s1 + reach * c2 + P[P_L6] * s2
+    z = P[P_L2] + P[P_L3] * s1 + P[P_L4] * c1 + reach * s2 - P[P_L6] * c2
+    return math.cos(y[S_Q]) * r, math.sin(y[S_Q]) * r, z

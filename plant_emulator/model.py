@@ -10,40 +10,134 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from plant_emulator import kernel as K
 from plant_emulator import layout as L
 from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
-from plant_emulator.sensors import SensorModel, SensorSample
+from plant_emulator.sensors import CHANNELS, SensorModel, SensorSample
 
 
 class StabilityError(RuntimeError):
     """The fixed step is too large for the stiffest oil-column mode: the emulator refuses."""
 
 
-@dataclass(frozen=True)
 class GroundTruth:
-    t: float
-    actuators: dict[str, float]  # slew (rad), main / knuckle / telescope (m)
-    velocities: dict[str, float]
-    tip: tuple[float, float, float]  # world, m
-    tip_rigid: tuple[float, float, float]  # where the tip would be without the flex spring
-    payload: tuple[float, float, float]
-    alpha: float  # swing angles in the slew frame (rad)
-    beta: float
-    wire_length: float
-    flex_angle: float  # spring deflection (rad)
-    pressures: dict[str, tuple[float, float]]
-    spools: dict[str, float]
-    supply_pressure: float
-    hydraulic_power: float  # W drawn from the supply
-    energy_drawn: float  # J drawn from the supply since reset
-    wire_tension: float
+    """What really happened in the tick, read from a snapshot of the state.
+
+    Fields are computed when first read, so a caller that only needs the tip pays for the tip.
+    Positions are world-frame metres; the swing angles are in the slew frame, as the IMU sees
+    them; pressures are Pa (gauge). ``tip`` and ``payload`` are from the tick's last sub-step.
+    """
+
+    def __init__(self, y: np.ndarray, out: np.ndarray, P: np.ndarray) -> None:
+        self._y = y
+        self._out = out
+        self._P = P
+        self.t = float(y[L.S_TIME])
+        self.alpha, self.beta = swing_in_slew_frame(
+            float(y[L.S_ALPHA]), float(y[L.S_BETA]), float(y[L.S_Q])
+        )
+
+    @cached_property
+    def actuators(self) -> dict[str, float]:
+        y = self._y
+        return {a: float(y[L.S_Q + i]) for a, i in zip(ACTUATORS, L.CYL_COORD, strict=True)}
+
+    @cached_property
+    def velocities(self) -> dict[str, float]:
+        y = self._y
+        return {a: float(y[L.S_V + i]) for a, i in zip(ACTUATORS, L.CYL_COORD, strict=True)}
+
+    @cached_property
+    def tip(self) -> tuple[float, float, float]:
+        return tuple(float(v) for v in self._out[L.O_TIP : L.O_TIP + 3])
+
+    @cached_property
+    def tip_rigid(self) -> tuple[float, float, float]:
+        """Where the tip would be without the flex spring's deflection."""
+        return K.rigid_tip(self._y, self._P)
+
+    @cached_property
+    def payload(self) -> tuple[float, float, float]:
+        return tuple(float(v) for v in self._out[L.O_PAYLOAD : L.O_PAYLOAD + 3])
+
+    @cached_property
+    def pressures(self) -> dict[str, tuple[float, float]]:
+        y = self._y
+        return {
+            a: (
+                float(y[L.S_CYL + c * L.CYL_STRIDE + L.C_PA]),
+                float(y[L.S_CYL + c * L.CYL_STRIDE + L.C_PB]),
+            )
+            for c, a in enumerate(ACTUATORS)
+        }
+
+    @cached_property
+    def spools(self) -> dict[str, float]:
+        y = self._y
+        return {
+            a: float(y[L.S_CYL + c * L.CYL_STRIDE + L.C_SPOOL]) for c, a in enumerate(ACTUATORS)
+        }
+
+    @property
+    def wire_length(self) -> float:
+        return float(self._y[L.S_LW])
+
+    @property
+    def flex_angle(self) -> float:
+        """Deflection of the knuckle-telescope spring (rad)."""
+        return float(self._y[L.S_Q + 3])
+
+    @property
+    def supply_pressure(self) -> float:
+        return float(self._out[L.O_SUPPLY_P])
+
+    @property
+    def hydraulic_power(self) -> float:
+        """Power drawn from the supply (W)."""
+        return float(self._out[L.O_POWER])
+
+    @property
+    def energy_drawn(self) -> float:
+        """Energy drawn from the supply since reset (J)."""
+        return float(self._y[L.S_E_SUPPLY])
+
+    @property
+    def wire_tension(self) -> float:
+        return float(self._out[L.O_TENSION])
 
 
 ACTUATORS = ("slew", "main", "knuckle", "telescope")
+
+
+def _raw_index() -> np.ndarray:
+    """State index of each sensor channel's true value (IMU angles are filled in after)."""
+    idx = []
+    for ch in CHANNELS:
+        if ch == "slew_angle":
+            idx.append(L.S_Q)
+        elif ch.endswith("_stroke"):
+            idx.append(L.S_Q + {"main": 1, "knuckle": 2, "telescope": 4}[ch[: -len("_stroke")]])
+        elif ch.startswith("p_"):
+            _, act, side = ch.split("_")
+            idx.append(
+                L.S_CYL + ACTUATORS.index(act) * L.CYL_STRIDE + (L.C_PA if side == "a" else L.C_PB)
+            )
+        elif ch.startswith("spool_"):
+            idx.append(L.S_CYL + ACTUATORS.index(ch[6:]) * L.CYL_STRIDE + L.C_SPOOL)
+        elif ch == "wire_length":
+            idx.append(L.S_LW)
+        else:
+            idx.append(L.S_ALPHA)
+    return np.array(idx)
+
+
+_RAW_INDEX = _raw_index()
+_IMU_ALPHA = CHANNELS.index("imu_alpha")
+_IMU_BETA = CHANNELS.index("imu_beta")
 COMMANDS = ("slew", "main", "knuckle", "telescope", "winch")
 DEFAULT_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
@@ -101,6 +195,7 @@ class CraneEmulator:
         self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
         self.U[L.U_SUPPLY_OK] = 1.0
         self.work = _Work()
+        self._args = self.work.args()
         self._payload_range = payload_range
         self.omega_max, self._omega_where = self._stiffest_mode(payload_range)
         limit = p.stability_factor / self.omega_max
@@ -285,57 +380,17 @@ class CraneEmulator:
             self._gust_ticks -= 1
         else:
             U[L.U_FORCE : L.U_FORCE + 3] = 0.0
-        K.advance(self.y, self.P, U, self.n_sub, self.h, *self.work.args())
+        K.advance(self.y, self.P, U, self.n_sub, self.h, *self._args)
         self.tick += 1
         truth = self.truth()
-        return self.sensors.sample(truth, self.tick), truth
+        y = self.y
+        raw = y[_RAW_INDEX]
+        raw[_IMU_ALPHA] = truth.alpha
+        raw[_IMU_BETA] = truth.beta
+        return self.sensors.sample(raw, self.tick, truth.t), truth
 
     def truth(self) -> GroundTruth:
-        y, out = self.y, self.work.out
-        pres, spools = {}, {}
-        for c, name in enumerate(ACTUATORS):
-            sb = L.S_CYL + c * L.CYL_STRIDE
-            pres[name] = (float(y[sb + L.C_PA]), float(y[sb + L.C_PB]))
-            spools[name] = float(y[sb + L.C_SPOOL])
-        ths = float(y[L.S_Q])
-        al, be = float(y[L.S_ALPHA]), float(y[L.S_BETA])
-        alpha_s, beta_s = swing_in_slew_frame(al, be, ths)
-        g = self.params.crane.geometry
-        th_m = g.main.theta(float(y[L.S_Q + 1]))
-        th_k = g.knuckle.theta(float(y[L.S_Q + 2]))
-        rigid = g.forward_3d(ths, th_m, th_k, float(y[L.S_Q + 4]))
-        return GroundTruth(
-            t=float(y[L.S_TIME]),
-            actuators={
-                "slew": ths,
-                "main": float(y[L.S_Q + 1]),
-                "knuckle": float(y[L.S_Q + 2]),
-                "telescope": float(y[L.S_Q + 4]),
-            },
-            velocities={
-                "slew": float(y[L.S_V]),
-                "main": float(y[L.S_V + 1]),
-                "knuckle": float(y[L.S_V + 2]),
-                "telescope": float(y[L.S_V + 4]),
-            },
-            tip=(float(out[L.O_TIP]), float(out[L.O_TIP + 1]), float(out[L.O_TIP + 2])),
-            tip_rigid=rigid,
-            payload=(
-                float(out[L.O_PAYLOAD]),
-                float(out[L.O_PAYLOAD + 1]),
-                float(out[L.O_PAYLOAD + 2]),
-            ),
-            alpha=alpha_s,
-            beta=beta_s,
-            wire_length=float(y[L.S_LW]),
-            flex_angle=float(y[L.S_Q + 3]),
-            pressures=pres,
-            spools=spools,
-            supply_pressure=float(out[L.O_SUPPLY_P]),
-            hydraulic_power=float(out[L.O_POWER]),
-            energy_drawn=float(y[L.S_E_SUPPLY]),
-            wire_tension=float(out[L.O_TENSION]),
-        )
+        return GroundTruth(self.y.copy(), self.work.out.copy(), self.P)
 
 
 def swing_in_slew_frame(alpha: float, beta: float, theta_s: float) -> tuple[float, float]:

@@ -8,6 +8,7 @@ bound the fixed-step scheme's error.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -41,7 +42,11 @@ def reference_trajectory(
     tick = emu.params.tick_s
     for k, cmd in enumerate(commands):
         U[L.U_VALVE : L.U_VALVE + len(cmd)] = np.clip(cmd, -1.0, 1.0)
-        sol = solve_ivp(f, (0.0, tick), y, method="Radau", rtol=rtol, atol=atol)
+        with warnings.catch_warnings():
+            # scipy's finite-difference Jacobian step control overflows harmlessly on the
+            # states nothing depends on (time, energy counters)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sol = solve_ivp(f, (0.0, tick), y, method="Radau", rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"reference solver failed at tick {k}: {sol.message}")
         y = sol.y[:, -1].copy()

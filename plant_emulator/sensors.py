@@ -2,7 +2,7 @@
 
 Every random number comes from one seeded generator, so a run reproduces exactly. Faults are
 switched per channel at run time: ``freeze`` holds the last value, ``dropout`` reports no value
-(NaN, marked invalid).
+(NaN, marked invalid). Values are SI: rad, m, Pa; spool positions -1..1.
 """
 
 from __future__ import annotations
@@ -12,10 +12,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant_emulator.kernel import njit
+
+ACTUATORS = ("slew", "main", "knuckle", "telescope")
 STROKES = ("main_stroke", "knuckle_stroke", "telescope_stroke")
-PRESSURES = tuple(f"p_{a}_{s}" for a in ("slew", "main", "knuckle", "telescope") for s in "ab")
-SPOOLS = tuple(f"spool_{a}" for a in ("slew", "main", "knuckle", "telescope"))
+PRESSURES = tuple(f"p_{a}_{s}" for a in ACTUATORS for s in "ab")
+SPOOLS = tuple(f"spool_{a}" for a in ACTUATORS)
 CHANNELS = ("slew_angle", *STROKES, *PRESSURES, "imu_alpha", "imu_beta", "wire_length", *SPOOLS)
+_IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
+
+
+@njit(cache=True)
+def _measure(v, sigma, step, noise, drift, drift_step, drift_limit):
+    """In place: noise, bounded random-walk IMU drift, quantisation (round to the step)."""
+    n = v.shape[0]
+    for i in range(2):
+        d = drift[i] + drift_step * noise[n + i]
+        drift[i] = min(max(d, -drift_limit), drift_limit)
+    v[_IMU[0]] += drift[0]
+    v[_IMU[1]] += drift[1]
+    for i in range(n):
+        x = v[i] + sigma[i] * noise[i]
+        if step[i] > 0.0:
+            x = np.round(x / step[i]) * step[i]
+        v[i] = x
 
 
 @dataclass(frozen=True)
@@ -26,37 +46,35 @@ class SensorSample:
     valid: dict[str, bool]
 
 
-def _quantise(value: float, step: float) -> float:
-    return round(value / step) * step if step > 0 else value
-
-
 class SensorModel:
     def __init__(self, params, seed: int = 0) -> None:
         s = params.sensors
-        self._seed = seed
-        self._res = {
+        res = {
             "slew_angle": (s["slew_resolution"], s["slew_noise"]),
             **{c: (s["stroke_resolution"], s["stroke_noise"]) for c in STROKES},
             **{c: (s["pressure_resolution"], s["pressure_noise"]) for c in PRESSURES},
             "imu_alpha": (s["imu_resolution"], s["imu_noise"]),
             "imu_beta": (s["imu_resolution"], s["imu_noise"]),
             "wire_length": (s["wire_resolution"], 0.0),
+            **{c: (0.0, 0.0) for c in SPOOLS},  # the valve reports its spool as measured
         }
-        self._drift_rate = s["imu_drift_rate"]
+        self._step = np.array([res[c][0] for c in CHANNELS])
+        self._sigma = np.array([res[c][1] for c in CHANNELS])
+        self._drift_step = s["imu_drift_rate"] * math.sqrt(params.tick_s)
         self._drift_limit = s["imu_drift_limit"]
-        self._dt = params.tick_s
+        self._seed = seed
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(self._seed if seed is None else seed)
-        self._drift = [0.0, 0.0]
+        self._drift = np.zeros(2)
         self.frozen: dict[str, float] = {}
         self.dropped: set[str] = set()
-        self._last: dict[str, float] = {}
+        self._last = np.full(len(CHANNELS), math.nan)
 
     def freeze(self, channel: str) -> None:
         self._check(channel)
-        self.frozen[channel] = self._last.get(channel, math.nan)
+        self.frozen[channel] = float(self._last[CHANNELS.index(channel)])
 
     def dropout(self, channel: str) -> None:
         self._check(channel)
@@ -78,40 +96,19 @@ class SensorModel:
                 f"unknown sensor channel {channel!r} (channels: {', '.join(CHANNELS)})"
             )
 
-    def sample(self, truth, tick: int) -> SensorSample:
-        rng = self._rng
-        # IMU drift: a bounded random walk (the seed saw up to about 0.02 rad)
-        step = self._drift_rate * math.sqrt(self._dt)
-        for i in range(2):
-            self._drift[i] = min(
-                max(self._drift[i] + step * rng.standard_normal(), -self._drift_limit),
-                self._drift_limit,
-            )
-        raw = {
-            "slew_angle": truth.actuators["slew"],
-            "main_stroke": truth.actuators["main"],
-            "knuckle_stroke": truth.actuators["knuckle"],
-            "telescope_stroke": truth.actuators["telescope"],
-            "imu_alpha": truth.alpha + self._drift[0],
-            "imu_beta": truth.beta + self._drift[1],
-            "wire_length": truth.wire_length,
-        }
-        for a, (pa, pb) in truth.pressures.items():
-            raw[f"p_{a}_a"] = pa
-            raw[f"p_{a}_b"] = pb
-        values, valid = {}, {}
-        noise = rng.standard_normal(len(CHANNELS))
-        for i, ch in enumerate(CHANNELS):
-            if ch.startswith("spool_"):
-                v = truth.spools[ch[6:]]
-            else:
-                res, sigma = self._res[ch]
-                v = _quantise(raw[ch] + sigma * noise[i], res)
-            if ch in self.dropped:
-                values[ch], valid[ch] = math.nan, False
-                continue
-            if ch in self.frozen:
-                v = self.frozen[ch]
-            values[ch], valid[ch] = v, True
-            self._last[ch] = v
-        return SensorSample(tick=tick, t=truth.t, values=values, valid=valid)
+    def sample(self, raw: np.ndarray, tick: int, t: float) -> SensorSample:
+        """``raw``: the true value of every channel, in CHANNELS order (overwritten)."""
+        noise = self._rng.standard_normal(len(CHANNELS) + 2)
+        _measure(
+            raw, self._sigma, self._step, noise, self._drift, self._drift_step, self._drift_limit
+        )
+        v = raw
+        self._last = v
+        values = dict(zip(CHANNELS, v.tolist(), strict=True))
+        valid = dict.fromkeys(CHANNELS, True)
+        for ch, held in self.frozen.items():
+            values[ch] = held
+        for ch in self.dropped:
+            values[ch] = math.nan
+            valid[ch] = False
+        return SensorSample(tick=tick, t=t, values=values, valid=valid)
