@@ -103,7 +103,7 @@ class CraneGeometry:
     knuckle: Linkage
     slew_pinion_radius: float
 
-    # ---- forward kinematics -------------------------------------------------------------
+    # ---- forward kinematics ----
     def forward_planar(self, th_m: float, th_k: float, x_t: float = 0.0) -> tuple[float, float]:
         """Tip (x, z) in the boom plane with telescope, Eq. 2.28-2.29."""
         cm, sm = math.cos(th_m), math.sin(th_m)
@@ -119,7 +119,7 @@ class CraneGeometry:
         r, z = self.forward_planar(th_m, th_k, x_t)
         return math.cos(th_s) * r, math.sin(th_s) * r, z
 
-    # ---- inverse kinematics -------------------------------------------------------------
+    # ---- inverse kinematics ----
     def inverse_planar(self, x_tip: float, z_tip: float, x_t: float = 0.0) -> tuple[float, float]:
         """(theta_m, theta_k) for a tip position at fixed x_t, elbow-up: Eq. 2.30-2.46.
 
@@ -154,7 +154,7 @@ class CraneGeometry:
         th_m, th_k = self.inverse_planar(math.hypot(x_tip, y_tip), z_tip, x_t)
         return th_s, th_m, th_k
 
-    # ---- velocity kinematics ------------------------------------------------------------
+    # ---- velocity kinematics ----
     def jacobian_3d(self, th_s: float, th_m: float, th_k: float, x_t: float = 0.0) -> np.ndarray:
         """J = d(x, y, z)_tip / d(theta_s, theta_m, theta_k), Eq. 2.78-2.87.
 

@@ -96,7 +96,7 @@ class TrapezoidalPathGenerator:
         self._out = [0.0] * (2 * self.n)
         self.reset()
 
-    # ---- limits -------------------------------------------------------------------------
+    # ---- limits ----
     def v_limit(self, i: int, direction: float) -> float:
         """Largest reference speed of actuator i in a direction (u_threshold applied, Eq. 9)."""
         a = self.axes[i]
@@ -243,7 +243,7 @@ class TrapezoidalPathGenerator:
         self._t = 0.0
         self.state = PathState.STOPPING
 
-    # ---- status ---------------------------------------------------------------------------
+    # ---- status ----
     def reference_positions(self) -> list[float]:
         return self._out[: self.n]
 
@@ -271,7 +271,7 @@ class TrapezoidalPathGenerator:
     def segment_index(self) -> int:
         return self._seg_index
 
-    # ---- the tick -------------------------------------------------------------------------
+    # ---- the tick ----
     def step(self, *positions: float) -> list[float]:
         """Advance one sample; returns [x_ref..., v_ref...] (the same list object each tick)."""
         out = self._out

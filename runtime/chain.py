@@ -239,7 +239,7 @@ class Chain:
             out_idx.append(index[signal])
         return Node(name, type_name, block, params_data, axis, tuple(in_idx), tuple(out_idx))
 
-    # ---- the tick -------------------------------------------------------------------------
+    # ---- the tick ----
     def step(self, inputs: Sequence[float]) -> list[float]:
         """Run every block once; returns the chain outputs (the same list object each tick)."""
         s = self.signals
@@ -281,7 +281,7 @@ class Chain:
     def block_timing(self) -> dict[str, dict]:
         return {n.name: n.stats.summary_us() for n in self.nodes}
 
-    # ---- parameter changes ------------------------------------------------------------------
+    # ---- parameter changes ----
     def prepare_parameter(self, block_name: str, param: str, value: Any):
         """Validate a parameter change now; return a function that applies it atomically.
 

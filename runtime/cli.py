@@ -1,20 +1,34 @@
-"""The `crane` command line."""
+"""The `crane` command line: one entry point, a sub-command per job."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+COMMANDS = {
+    "demo": "run the end-to-end demo and print its summary",
+    "emulator": "run the plant emulator as a Zenoh node (crane emulator --help)",
+}
+
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="crane", description="Loader crane controller runtime")
-    sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("demo", help="run the end-to-end demo and print its summary")
-    args = parser.parse_args(argv)
-    if args.command == "demo":
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, text in COMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        parser.parse_args(argv)  # prints help or the usage error (exit 0 / 2)
+        return 2
+    command, rest = argv[0], argv[1:]
+    if command == "demo":
         from runtime.demo import main as demo
 
         return demo()
+    if command == "emulator":
+        from plant_emulator.node import main as emulator
+
+        return emulator(rest)
     return 2
 
 

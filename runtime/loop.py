@@ -69,13 +69,13 @@ class ControlLoop:
         self.k = 0
         self._neutral = [0.0] * len(cfg.outputs)
 
-    # ---- from other threads ---------------------------------------------------------------
+    # ---- from other threads ----
     def submit(self, kind: str, **args: Any) -> Reply:
         cmd = Command(kind, args)
         self.slot.put(cmd)
         return cmd.reply
 
-    # ---- safety -----------------------------------------------------------------------------
+    # ---- safety ----
     def safe_state(self, reason: str) -> None:
         """Latch the fault: valves neutral from now on, the path forgotten."""
         if self.fault is None:
@@ -86,7 +86,7 @@ class ControlLoop:
             self.path.reset()
         self.io.write_outputs(self._neutral)
 
-    # ---- the tick -----------------------------------------------------------------------------
+    # ---- the tick ----
     def tick(self, k: int) -> None:
         self.k = k
         inputs = self.io.read_inputs()

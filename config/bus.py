@@ -1,0 +1,45 @@
+"""Zenoh session configuration shared by the runtime, the emulator node and the CLI.
+
+Peer mode with multicast scouting off and explicit endpoints, as BUSES.md recommends: one side
+listens (``tcp/127.0.0.1:<port>`` for a single host), the others connect. Nothing leaves
+loopback unless a deployment config names another endpoint.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def zenoh_config(
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    extra: dict | None = None,
+):
+    """A zenoh.Config in peer mode without multicast scouting, with the given endpoints.
+
+    ``extra`` maps config paths to JSON values (for example the access-control or TLS
+    sections of a deployment).
+    """
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    for path, value in (extra or {}).items():
+        cfg.insert_json5(path, json.dumps(value))
+    return cfg
+
+
+def key(crane_id: str, *parts: str) -> str:
+    """Every key expression starts with crane/<crane_id>/ (ARCHITECTURE.md)."""
+    if not crane_id or "/" in crane_id or "*" in crane_id:
+        raise ValueError(f"crane id {crane_id!r} must be a non-empty name without '/' or '*'")
+    return "/".join(("crane", crane_id, *parts))

@@ -1,0 +1,192 @@
+"""The emulator's Zenoh node, in its own process, on loopback only."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from config.bus import zenoh_config
+from plant_emulator.model import CraneEmulator
+from plant_emulator.node import sample_to_json, truth_to_json
+
+zenoh = pytest.importorskip("zenoh")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def node():
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "runtime.cli",
+            "emulator",
+            "--mode",
+            "lockstep",
+            "--id",
+            "t1",
+            "--listen",
+            endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if list(session.liveliness().get("crane/t1/emulator/alive", timeout=0.5)):
+            break
+        if proc.poll() is not None:
+            pytest.fail(f"emulator node exited: {proc.stderr.read()}")
+        time.sleep(0.2)
+    else:
+        proc.kill()
+        pytest.fail("emulator node did not come up within 60 s")
+    yield session, proc
+    session.close()
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(timeout=10)
+
+
+def request(session, name, args=None, timeout=10.0):
+    replies = list(
+        session.get(f"crane/t1/emulator/{name}", payload=json.dumps(args or {}), timeout=timeout)
+    )
+    assert len(replies) == 1
+    r = replies[0]
+    if r.ok is not None:
+        return True, json.loads(r.ok.payload.to_bytes())
+    return False, json.loads(r.err.payload.to_bytes())
+
+
+def commands(k):
+    return [0.5, 0.6, -0.5, 0.0, 0.0] if k < 60 else [0.0] * 5
+
+
+def test_lockstep_node_gives_the_in_process_trajectory(node):
+    session, _ = node
+    ok, _ = request(session, "reset", {"payload_mass": 100.0, "seed": 11, "alpha": 0.02})
+    assert ok
+    remote = [request(session, "step", {"commands": commands(k)})[1] for k in range(120)]
+    emu = CraneEmulator()
+    emu.reset(payload_mass=100.0, seed=11, alpha=0.02)
+    for k in range(120):
+        sample, truth = emu.step(commands(k))
+        local_s = sample_to_json(remote[k]["sensors"]["seq"], sample)
+        local_t = truth_to_json(remote[k]["truth"]["seq"], sample.tick, truth)
+        assert remote[k]["sensors"] == json.loads(json.dumps(local_s))
+        assert remote[k]["truth"] == json.loads(json.dumps(local_t))
+    assert remote[-1]["truth"]["actuators"]["main"] > 1.305  # the crane moved
+
+
+def test_sensor_publication_matches_the_step_reply(node):
+    session, _ = node
+    sub = session.declare_subscriber("crane/t1/emulator/sensors", zenoh.handlers.RingChannel(1))
+    time.sleep(0.3)
+    ok, reply = request(session, "step", {})
+    deadline = time.monotonic() + 5
+    sample = None
+    while sample is None and time.monotonic() < deadline:
+        sample = sub.try_recv()
+        time.sleep(0.01)
+    assert ok and sample is not None
+    assert json.loads(sample.payload.to_bytes()) == reply["sensors"]
+    sub.undeclare()
+
+
+@pytest.mark.parametrize(
+    "name, args, message",
+    [
+        ("step", {"commands": [1, 2]}, "'commands' must be a list of 4 or 5 numbers"),
+        ("reset", {"pose": {"main": 9.0}}, "reset refused: reset pose: main = 9 is outside"),
+        ("fault", {"kind": "meteor"}, "unknown fault kind 'meteor'"),
+        ("fault", {"kind": "sensor_freeze"}, "needs the argument 'channel'"),
+        ("fault", {"kind": "sensor_freeze", "channel": "lidar"}, "unknown sensor channel 'lidar'"),
+        ("launch", {}, "unknown request 'launch'"),
+    ],
+)
+def test_bad_requests_get_clear_error_replies(node, name, args, message):
+    session, _ = node
+    ok, reply = request(session, name, args)
+    assert not ok and message in reply["error"]
+
+
+def test_fault_injection_reaches_the_sensors(node):
+    session, _ = node
+    assert request(session, "fault", {"kind": "sensor_dropout", "channel": "imu_beta"})[0]
+    _, reply = request(session, "step", {})
+    assert (
+        reply["sensors"]["valid"]["imu_beta"] is False
+        and reply["sensors"]["values"]["imu_beta"] is None
+    )
+    assert request(session, "fault", {"kind": "sensor_clear"})[0]
+    _, reply = request(session, "step", {})
+    assert reply["sensors"]["valid"]["imu_beta"] is True
+
+
+def test_shutdown_request_stops_the_node(node):
+    session, proc = node
+    ok, _ = request(session, "shutdown")
+    assert ok
+    assert proc.wait(timeout=20) == 0
+
+
+def test_realtime_node_follows_commands_and_goes_neutral_when_they_stop():
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runtime.cli", "emulator", "--id", "rt1", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    try:
+        sub = session.declare_subscriber(
+            "crane/rt1/emulator/sensors", zenoh.handlers.RingChannel(1)
+        )
+        pub = session.declare_publisher(
+            "crane/rt1/emulator/valves", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+
+        def wait_for(pred, timeout=60.0):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                s = sub.try_recv()
+                if s is not None and pred(json.loads(s.payload.to_bytes())):
+                    return True
+                time.sleep(0.005)
+            return False
+
+        assert wait_for(lambda m: m["tick"] > 5), "no sensor samples from the real-time node"
+        seq = 0
+
+        def opened(m):
+            nonlocal seq
+            seq += 1
+            pub.put(json.dumps({"seq": seq, "commands": [0, 0.7, 0, 0, 0]}))
+            return m["values"]["spool_main"] > 0.6
+
+        assert wait_for(opened), "the spool did not follow the command"
+        # commands stop: after the 0.1 s command timeout the spool returns to neutral
+        assert wait_for(lambda m: abs(m["values"]["spool_main"]) < 0.01), "no command timeout"
+        ok = next(iter(session.get("crane/rt1/emulator/info", timeout=5.0))).ok
+        assert json.loads(ok.payload.to_bytes())["command_timeouts"] >= 1
+        list(session.get("crane/rt1/emulator/shutdown", timeout=5.0))
+        assert proc.wait(timeout=20) == 0
+    finally:
+        session.close()
+        if proc.poll() is None:
+            proc.kill()
