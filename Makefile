@@ -30,6 +30,7 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_tick.py
+	$(BIN)/python benchmarks/bench_emulator.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -8,12 +8,13 @@ from runtime.chain import load_controller
 from runtime.sim import run_path, tracking_summary
 
 
-def test_crane_demo_command_runs_and_prints_the_table():
+def test_crane_demo_runs_on_the_emulator_and_meets_a1():
+    """`crane demo` exits 0 only when row A1 of TARGETS.md holds on the physical emulator."""
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.cli", "demo"], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "runtime.cli", "demo"], capture_output=True, text=True, timeout=600
     )
-    assert proc.returncode == 0, proc.stderr
-    for word in ("slew", "main", "knuckle", "max |e|", "overruns 0"):
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for word in ("slew", "main", "knuckle", "max |e|", "overruns 0", "-> PASS"):
         assert word in proc.stdout
 
 

@@ -275,3 +275,34 @@ def test_emulator_kff_follows_from_its_own_parameters(emu):
     slew = emu.params.cylinder("slew")
     r = crane.geometry.slew_pinion_radius
     assert slew.kff_out * r == pytest.approx(crane.actuators["slew"].kff_out, rel=0.002)
+
+
+def test_winch_moves_the_wire_at_the_commanded_rate(emu):
+    emu.reset(wire_length=2.0)
+    rate = emu.params.values["winch_rate"]
+    for _ in range(200):  # 2 s at half speed
+        truth = emu.step([0, 0, 0, 0, 0.5])[1]
+    tau = emu.params.values["winch_tau"]
+    expected = 2.0 + 0.5 * rate * (2.0 - tau * (1 - math.exp(-2.0 / tau)))
+    assert truth.wire_length == pytest.approx(expected, rel=1e-3)
+    for _ in range(100):
+        truth = emu.step([0, 0, 0, 0, 0.0])[1]
+    held = truth.wire_length
+    assert emu.step([0, 0, 0, 0, 0.0])[1].wire_length == pytest.approx(held, abs=1e-5)
+
+
+def test_payload_impulse_and_slow_valve(emu):
+    emu.reset(payload_mass=62.5, wire_length=2.0)
+    emu.payload_impulse([20.0, 0.0, 0.0])  # 20 N s on 62.5 kg: 0.32 m/s
+    swing = max(abs(emu.step([0] * 5)[1].alpha) for _ in range(150))
+    assert swing == pytest.approx(0.32 / math.sqrt(9.81 * 2.0), rel=0.15)  # v / sqrt(g Lw)
+    emu.reset()
+    emu.valve_slow("knuckle", 5.0)
+    for _ in range(4):
+        truth = emu.step([0, 0, 0.5, 0, 0])[1]
+    slow = truth.spools["knuckle"]
+    emu.reset()
+    emu.valve_slow("knuckle", 1.0)
+    for _ in range(4):
+        truth = emu.step([0, 0, 0.5, 0, 0])[1]
+    assert truth.spools["knuckle"] > 2.5 * slow
