@@ -8,8 +8,8 @@ AXES = ("slew", "main", "knuckle")
 
 def test_demo_path_loads(crane):
     spec = load_path(CONFIG_DIR / "paths" / "demo.yaml", crane, AXES)
-    assert spec.name == "demo" and len(spec.points) == 5
-    assert spec.points[1] == [0.5, 1.45, 1.75]
+    assert spec.name == "demo" and len(spec.points) == 4
+    assert spec.points[0] == [0.3, 1.60, 1.60]
 
 
 def test_left_out_actuator_keeps_the_previous_value_and_speed_is_read(tmp_path, crane):
