@@ -263,10 +263,11 @@ class EmulatorNode:
             self._tick()
             k += 1
             deadline = t0 + k * period
-            now = time.monotonic_ns()
-            if now > deadline + period:  # fell behind: keep phase, skip the missed ticks
-                k = (now - t0) // period + 1
-                deadline = t0 + k * period
+            behind = (time.monotonic_ns() - deadline) // period
+            if behind > 0:  # a stall: catch up (the real crane does not pause), up to 10 ticks
+                if behind > 10:
+                    k += behind - 10
+                continue
             time.sleep(max(deadline - time.monotonic_ns(), 0) / 1e9)
 
     def stop(self) -> None:
@@ -295,12 +296,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--command-timeout", type=float, default=0.1, help="s without a command -> neutral"
     )
+    ap.add_argument("--transport", choices=("zenoh", "can"), default="zenoh")
+    ap.add_argument(
+        "--can-interface", default="socketcan", help="python-can interface (--transport can)"
+    )
+    ap.add_argument("--can-channel", default="vcan0", help="python-can channel (--transport can)")
+    ap.add_argument(
+        "--can-option", action="append", default=[], help="KEY=VALUE python-can bus option"
+    )
+    ap.add_argument("--summary", help="--transport can: write the valve counters here on exit")
     ap.add_argument("--payload-mass", type=float, default=None)
     ap.add_argument("--wire-length", type=float, default=None)
     args = ap.parse_args(argv)
     listen = args.listen or ([] if args.connect else [DEFAULT_ENDPOINT])
     emu = CraneEmulator(load_emulator(args.config))
     emu.reset(payload_mass=args.payload_mass, wire_length=args.wire_length)
+    if args.transport == "can":
+        from plant_emulator.can_node import run_can_node
+
+        options = {}
+        for item in args.can_option:
+            name, _, value = item.partition("=")
+            options[name] = int(value) if value.isdigit() else value
+        return run_can_node(
+            emu, args.can_interface, args.can_channel, options, args.command_timeout, args.summary
+        )
     node = EmulatorNode(
         emu, args.id, args.mode, tuple(listen), tuple(args.connect), args.command_timeout
     )

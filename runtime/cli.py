@@ -7,7 +7,9 @@ import sys
 
 COMMANDS = {
     "demo": "run the end-to-end demo and print its summary",
-    "emulator": "run the plant emulator as a Zenoh node (crane emulator --help)",
+    "emulator": "run the plant emulator node, Zenoh or CAN (crane emulator --help)",
+    "run": "run the controller runtime service from a run config (crane run --help)",
+    "hil": "emulator and runtime as separate processes, supervised (crane hil --help)",
 }
 
 
@@ -25,6 +27,14 @@ def main(argv: list[str] | None = None) -> int:
         from runtime.demo import main as demo
 
         return demo()
+    if command == "hil":
+        from runtime.hil import main as hil
+
+        return hil(rest)
+    if command == "run":
+        from runtime.service import main as run
+
+        return run(rest)
     if command == "emulator":
         from plant_emulator.node import main as emulator
 

@@ -67,6 +67,8 @@ class ControlLoop:
         self.path: TrapezoidalPathGenerator | None = nodes[0].block if nodes else None
         self.fault: str | None = None
         self.k = 0
+        if hasattr(io, "on_fault"):
+            io.on_fault = self.safe_state
         self._neutral = [0.0] * len(cfg.outputs)
 
     # ---- from other threads ----
@@ -84,7 +86,11 @@ class ControlLoop:
                 self._on_safe_state(reason)
         if self.path is not None:
             self.path.reset()
-        self.io.write_outputs(self._neutral)
+        hal_safe = getattr(self.io, "safe_state", None)
+        if hal_safe is not None:
+            hal_safe()  # the HAL puts every valve to neutral now (and disables it)
+        else:
+            self.io.write_outputs(self._neutral)
 
     # ---- the tick ----
     def tick(self, k: int) -> None:
@@ -129,6 +135,9 @@ def apply_command(
     """Validate and apply one command at a tick boundary; nothing changes when it is refused."""
     path = loop.path
     if kind == "reset":
+        io_reset = getattr(loop.io, "reset", None)
+        if io_reset is not None:
+            io_reset()
         loop.fault = None
         loop.scheduler.safe_state_reason = None
         if path is not None:

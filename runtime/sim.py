@@ -14,10 +14,9 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.chain import ControllerConfig
+from runtime.chain import Chain, ControllerConfig
 from runtime.clock import SimulatedClock
 from runtime.loop import ControlLoop
-from runtime.recorder import TickRecorder
 
 
 class Plant(Protocol):
@@ -50,6 +49,53 @@ class SimResult:
         return self.signals[:, self.names.index(name)]
 
 
+class SignalLog:
+    """Every chain signal, every tick, into a preallocated array."""
+
+    def __init__(self, chain: Chain, capacity: int) -> None:
+        self.chain = chain
+        self.names = sorted(chain.signal_index, key=chain.signal_index.get)
+        self.data = np.zeros((capacity, len(self.names)))
+        self.ticks = np.zeros(capacity, dtype=np.int64)
+        self.n = 0
+
+    def record(self, k: int) -> None:
+        if self.n < len(self.ticks):
+            self.ticks[self.n] = k
+            self.data[self.n] = self.chain.signals
+            self.n += 1
+
+    def result(self, ts: float, overruns: int, fault: str | None) -> SimResult:
+        t = self.ticks[: self.n] * ts
+        return SimResult(
+            t,
+            self.data[: self.n].copy(),
+            self.names,
+            float(t[-1]) if self.n else 0.0,
+            overruns,
+            fault,
+        )
+
+
+def run_until_path_done(loop: ControlLoop, reply, settle_s: float, max_s: float) -> SignalLog:
+    """Run ``loop`` until its path has finished plus ``settle_s`` (or a fault, or ``max_s``)."""
+    ts = loop.cfg.ts
+    log = SignalLog(loop.chain, math.ceil(max_s / ts) + 1)
+    remaining = [math.ceil(settle_s / ts)]
+
+    def tick(k: int) -> bool:
+        loop.tick(k)
+        log.record(k)
+        if k == 0 and not reply.ok:
+            raise ValueError(reply.message)
+        if loop.path.state.value == "idle" and k > 0:
+            remaining[0] -= 1
+        return remaining[0] > 0 and loop.fault is None
+
+    loop.scheduler.run(tick, math.ceil(max_s / ts))
+    return log
+
+
 def run_path(
     cfg: ControllerConfig,
     plant: Plant,
@@ -60,33 +106,9 @@ def run_path(
 ) -> SimResult:
     """Start a path at t = 0, run until it has finished plus ``settle_s``; return the log."""
     loop = ControlLoop(cfg, _PlantIO(plant), SimulatedClock(), profile=False)
-    names = sorted(loop.chain.signal_index, key=loop.chain.signal_index.get)
     reply = loop.submit("path_start", points=[list(p) for p in points], speeds=speeds)
-    ts = cfg.ts
-    max_ticks = math.ceil(max_s / ts)
-    settle_ticks = math.ceil(settle_s / ts)
-    log = TickRecorder(0, len(names), capacity=max_ticks + 1)
-    remaining_after_end = [settle_ticks]
-
-    def tick(k: int) -> bool:
-        loop.tick(k)
-        log.record(k, (), loop.chain.signals)
-        if k == 0 and not reply.ok:
-            raise ValueError(reply.message)
-        if loop.path.state.value == "idle" and k > 0:
-            remaining_after_end[0] -= 1
-        return remaining_after_end[0] > 0 and loop.fault is None
-
-    loop.scheduler.run(tick, max_ticks)
-    ticks, _, sig = log.rows()
-    return SimResult(
-        t=ticks * ts,
-        signals=sig.copy(),
-        names=names,
-        duration_s=float(ticks[-1] * ts),
-        overruns=loop.scheduler.timing.overruns,
-        fault=loop.fault,
-    )
+    log = run_until_path_done(loop, reply, settle_s, max_s)
+    return log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault)
 
 
 def tracking_summary(result: SimResult, axes: Sequence[str]) -> dict[str, dict[str, float]]:

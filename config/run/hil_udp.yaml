@@ -1,0 +1,19 @@
+# HIL without kernel CAN: CAN frames over python-can's udp_multicast bus. Run it only inside a
+# private network namespace holding nothing but loopback (see README, "HIL"): multicast must
+# never reach a real network.
+controller: ../controllers/path_p_ff.yaml
+crane_id: hmf1
+clock: realtime
+hal:
+  backend: can
+  can:
+    interface: udp_multicast
+    channel: 239.74.163.2
+    options: {port: 43113}
+    # A shared virtual machine stalls a process for 20-30 ms now and then, and for over
+    # 100 ms at times (measured, see README); 3 periods (30 ms for 10 ms sensors) would trip
+    # on that, so this HIL set-up allows 25. The target keeps the default of 3.
+    stale_periods: 25
+# After a stall the crane has moved on: run the missed periods so the path reference keeps
+# up with wall time (with "skip" a 60 ms stall shows up as a 5 mrad slew error).
+scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 20}

@@ -1,0 +1,10 @@
+# HIL on a Linux host with kernel CAN: the emulator's CAN devices and the runtime exchange only
+# CAN frames on vcan0 (create it with deploy/vcan-setup.sh).
+controller: ../controllers/path_p_ff.yaml
+crane_id: hmf1
+clock: realtime
+hal:
+  backend: can
+  can:
+    interface: socketcan
+    channel: vcan0

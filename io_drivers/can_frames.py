@@ -1,0 +1,134 @@
+"""Frames of the crane's CAN message map (config/crane.dbc), encoded and checked.
+
+Shared by the controller's CAN driver and the emulator's CAN devices: both sides use the same
+DBC through cantools. Every periodic frame carries a 4-bit alive counter and a CRC-8
+(SAE J1850, from crccheck) over bytes 0-6 and the identifier's low byte, in byte 7.
+``decode`` refuses a frame with the wrong length, a bad checksum or a value outside its
+signal's range, with the reason; counter continuity is checked per message by ``Counters``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+import cantools
+from crccheck.crc import Crc8SaeJ1850
+
+from config import CONFIG_DIR
+
+DEFAULT_DBC = CONFIG_DIR / "crane.dbc"
+
+
+class FrameError(ValueError):
+    """A received frame is not acceptable; ``reason`` is a short tag for the counters."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(detail)
+
+
+def checksum(frame_id: int, data: bytes | bytearray) -> int:
+    return Crc8SaeJ1850.calc(bytes(data[:7]) + bytes([frame_id & 0xFF]))
+
+
+class MessageMap:
+    def __init__(self, dbc: str | Path = DEFAULT_DBC) -> None:
+        self.db = cantools.database.load_file(str(dbc))
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._with_crc = {m.frame_id for m in self.db.messages if "Checksum" in _names(m)}
+
+    def message(self, name: str):
+        return self.db.get_message_by_name(name)
+
+    def encode(self, name: str, signals: dict, counter: int = 0) -> can.Message:
+        """A frame ready to send; raises ValueError (cantools) for a value outside its range."""
+        m = self.db.get_message_by_name(name)
+        values = dict(signals)
+        if "AliveCounter" in _names(m):
+            values["AliveCounter"] = counter & 0xF
+        if m.frame_id in self._with_crc:
+            values["Checksum"] = 0
+        data = bytearray(m.encode(values, strict=True))
+        if m.frame_id in self._with_crc:
+            data[7] = checksum(m.frame_id, data)
+        return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+
+    def decode(self, msg: can.Message) -> tuple[str, dict]:
+        """(message name, signals) of a valid frame; FrameError otherwise."""
+        m = self._by_id.get(msg.arbitration_id)
+        if m is None:
+            raise FrameError("unknown_id", f"unknown frame id 0x{msg.arbitration_id:03X}")
+        if msg.dlc != m.length or len(msg.data) != m.length:
+            raise FrameError("length", f"{m.name}: length {msg.dlc}, expected {m.length}")
+        if m.frame_id in self._with_crc and msg.data[7] != checksum(m.frame_id, msg.data):
+            raise FrameError("checksum", f"{m.name}: bad checksum")
+        values = m.decode(bytes(msg.data), decode_choices=False, scaling=True)
+        for s in m.signals:
+            v = values[s.name]
+            if (s.minimum is not None and v < s.minimum - 1e-9) or (
+                s.maximum is not None and v > s.maximum + 1e-9
+            ):
+                raise FrameError(
+                    "range", f"{m.name}.{s.name} = {v:g} outside [{s.minimum}, {s.maximum}]"
+                )
+        return m.name, values
+
+    def name_of(self, frame_id: int) -> str | None:
+        m = self._by_id.get(frame_id)
+        return m.name if m is not None else None
+
+    def cycle_s(self, name: str) -> float:
+        t = self.db.get_message_by_name(name).cycle_time
+        return (t or 0) / 1000.0
+
+
+def _names(m) -> set[str]:
+    return {s.name for s in m.signals}
+
+
+class Counters:
+    """Alive-counter continuity per message: the next frame must carry counter + 1 (mod 16)."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, int] = {}
+
+    def check(self, name: str, counter: int) -> bool:
+        """True when the counter continues; False on a jump (then resynchronised)."""
+        last = self._last.get(name)
+        self._last[name] = counter
+        return last is None or counter == (last + 1) & 0xF
+
+    def reset(self, name: str | None = None) -> None:
+        if name is None:
+            self._last.clear()
+        else:
+            self._last.pop(name, None)
+
+
+SECTIONS = ("Slew", "Main", "Knuckle", "Telescope", "Winch")  # DBC names of the valve sections
+VALVE_NAMES = ("slew", "main", "knuckle", "telescope", "winch")
+BAR = 1e5
+
+# HAL channel -> (message, signal, factor from the DBC unit to SI)
+SENSOR_SIGNALS: dict[str, tuple[str, str, float]] = {
+    "slew_angle": ("SlewAngle", "Angle", 1.0),
+    "main_stroke": ("Stroke_Main", "Position", 1.0),
+    "knuckle_stroke": ("Stroke_Knuckle", "Position", 1.0),
+    "telescope_stroke": ("Stroke_Telescope", "Position", 1.0),
+    **{
+        f"p_{a.lower()}_{s}": (f"Pressure_{a}", f"Pressure{s.upper()}", BAR)
+        for a in SECTIONS[:4]
+        for s in "ab"
+    },
+    "imu_alpha": ("HookIMU", "Alpha", 1.0),
+    "imu_beta": ("HookIMU", "Beta", 1.0),
+    "wire_length": ("WireLength", "Length", 1.0),
+    **{
+        f"spool_{v}": (f"ValveStatus_{s}", "ActualSpool", 1.0)
+        for v, s in zip(VALVE_NAMES, SECTIONS, strict=True)
+    },
+}
+IMU_QUALITY = {"imu_alpha": "AlphaQuality", "imu_beta": "BetaQuality"}
+VALVE_STATE = {0: "ok", 1: "fault", 2: "disabled", 3: "booting"}
+FAULT_CODES = {0: "none", 1: "command timeout", 2: "spool stuck", 3: "internal", 4: "bad command"}

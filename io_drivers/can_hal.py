@@ -1,0 +1,234 @@
+"""The HAL over CAN: python-can for the bus, the DBC message map through cantools.
+
+The interface and channel come from configuration (socketcan on vcan0 or can0, virtual,
+udp_multicast), never from code. Frames are drained without blocking at the start of each
+tick; a frame with the wrong length, a bad checksum, a counter jump or a value out of range is
+rejected and counted, and no exception leaves ``read()``. Faults (listed in ``faults``, which
+the runtime turns into its safe state): bus-off or too many error frames, a valve reporting a
+fault or going silent, a transmit queue that stays full. A sensor channel with no frame for
+``stale_periods`` of its periods reads as MISSING.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import time
+from collections.abc import Callable, Mapping
+
+import can
+
+from io_drivers.base import ChannelHealth, HalError, Quality, Reading
+from io_drivers.can_frames import (
+    FAULT_CODES,
+    IMU_QUALITY,
+    SECTIONS,
+    SENSOR_SIGNALS,
+    VALVE_NAMES,
+    VALVE_STATE,
+    Counters,
+    FrameError,
+    MessageMap,
+)
+
+CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error class "bus off"
+
+
+def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
+    """Open a python-can bus, turning the usual set-up failures into one clear message."""
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT:
+            raise HalError(
+                f"CAN interface {interface!r} on {channel!r}: this kernel has no SocketCAN support "
+                "(address family not supported). Load the can/vcan modules (modprobe vcan) or "
+                "choose 'virtual' or 'udp_multicast' in the HAL config."
+            ) from None
+        if exc.errno in (errno.ENODEV, errno.ENXIO):
+            raise HalError(
+                f"CAN interface {interface!r}: no device {channel!r}. Create it "
+                "(deploy/vcan-setup.sh for vcan0) or fix the channel in the HAL config."
+            ) from None
+        raise HalError(
+            f"CAN interface {interface!r} on {channel!r}: {exc.strerror or exc}"
+        ) from None
+    except (can.CanError, ValueError, ImportError) as exc:
+        raise HalError(f"CAN interface {interface!r} on {channel!r}: {exc}") from None
+
+
+class CanHal:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        mm: MessageMap | None = None,
+        stale_periods: float = 3.0,
+        max_error_frames: int = 1,
+        tx_fail_ticks: int = 3,
+        max_frames_per_read: int = 1000,
+        clock: Callable[[], int] = time.monotonic_ns,
+        log: str | None = None,
+    ) -> None:
+        self.bus = bus
+        # every frame in and out, in python-can's candump-style .log format (or .asc, .blf)
+        self._log = can.Logger(log) if log else None
+        self.mm = mm or MessageMap()
+        self.stale_periods = stale_periods
+        self.max_error_frames = max_error_frames
+        self.tx_fail_ticks = tx_fail_ticks
+        self.max_frames = max_frames_per_read
+        self.clock = clock
+        self.channels = tuple(SENSOR_SIGNALS)
+        self.faults: list[str] = []
+        self._values = dict.fromkeys(self.channels, math.nan)
+        self._quality_flag = dict.fromkeys(self.channels, Quality.OK)
+        self._rx_ns = dict.fromkeys(self.channels, 0)
+        self._period = {ch: self.mm.cycle_s(msg) for ch, (msg, _, _) in SENSOR_SIGNALS.items()}
+        self._health = {ch: ChannelHealth(period_s=self._period[ch]) for ch in self.channels}
+        self._by_message: dict[str, list[str]] = {}
+        for ch, (msg, _, _) in SENSOR_SIGNALS.items():
+            self._by_message.setdefault(msg, []).append(ch)
+        self._counters = Counters()
+        self._tx_counter: dict[str, int] = {}
+        self._status_rx_ns = dict.fromkeys(VALVE_NAMES, 0)
+        self._status_period = self.mm.cycle_s("ValveStatus_Main")
+        self.valve_state = dict.fromkeys(VALVE_NAMES, "unknown")
+        self.error_frames = 0
+        self.rejected = 0
+        self.unknown_frames = 0
+        self.tx_errors = 0
+        self._tx_failing = 0
+        self._disabled = False
+        self._opened_ns = clock()
+
+    # ---- receive ----
+    def _fault(self, text: str) -> None:
+        if text not in self.faults:
+            self.faults.append(text)
+
+    def _handle(self, msg: can.Message, now: int) -> None:
+        if msg.is_error_frame:
+            self.error_frames += 1
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                self._fault("CAN bus-off")
+            elif self.error_frames >= self.max_error_frames:
+                self._fault(f"CAN error frames ({self.error_frames})")
+            return
+        try:
+            name, sig = self.mm.decode(msg)
+        except FrameError as exc:
+            self.rejected += 1
+            if exc.reason == "unknown_id":
+                self.unknown_frames += 1
+                return
+            for ch in self._by_message.get(self.mm.name_of(msg.arbitration_id), ()):
+                self._health[ch].reject(exc.reason)
+            return
+        if "AliveCounter" in sig and not self._counters.check(name, int(sig["AliveCounter"])):
+            self.rejected += 1
+            for ch in self._by_message.get(name, ()):
+                self._health[ch].reject("counter")
+            return
+        if name.startswith("ValveStatus_"):
+            valve = VALVE_NAMES[SECTIONS.index(name.removeprefix("ValveStatus_"))]
+            self._status_rx_ns[valve] = now
+            state = int(sig["State"])
+            self.valve_state[valve] = VALVE_STATE[state]
+            if state == 1:
+                code = int(sig["FaultCode"])
+                self._fault(f"valve {valve} reports a fault: {FAULT_CODES.get(code, code)}")
+        for ch in self._by_message.get(name, ()):
+            _, signal, factor = SENSOR_SIGNALS[ch]
+            self._values[ch] = sig[signal] * factor
+            self._rx_ns[ch] = now
+            h = self._health[ch]
+            h.received += 1
+            h.last_rx_ns = now
+            if ch in IMU_QUALITY:
+                self._quality_flag[ch] = Quality(int(sig[IMU_QUALITY[ch]]))
+
+    def read(self) -> Reading:
+        now = self.clock()
+        for _ in range(self.max_frames):
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanError as exc:
+                self._fault(f"CAN receive error: {exc}")
+                break
+            if msg is None:
+                break
+            if self._log is not None:
+                self._log(msg)
+            self._handle(msg, now)
+        values, ages, quality = {}, {}, {}
+        for ch in self.channels:
+            rx = self._rx_ns[ch]
+            age = (now - rx) / 1e9 if rx else math.inf
+            stale = age > self.stale_periods * self._period[ch]
+            values[ch] = self._values[ch]
+            ages[ch] = age
+            quality[ch] = Quality.MISSING if stale else self._quality_flag[ch]
+        # a valve that stops reporting is a fault (its commands may not arrive either)
+        limit = self.stale_periods * self._status_period * 1e9
+        if now - self._opened_ns > limit:
+            for v, rx in self._status_rx_ns.items():
+                if now - rx > limit:
+                    self._fault(f"valve {v} stopped reporting")
+        return Reading(values, ages, quality)
+
+    # ---- transmit ----
+    def _send(self, name: str, signals: dict) -> bool:
+        c = self._tx_counter.get(name, -1) + 1
+        self._tx_counter[name] = c
+        try:
+            msg = self.mm.encode(name, signals, c)
+            self.bus.send(msg, timeout=0.0)
+            if self._log is not None:
+                msg.timestamp = time.time()
+                self._log(msg)
+            return True
+        except can.CanError:
+            self.tx_errors += 1
+            return False
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        ok = True
+        for valve, section in zip(VALVE_NAMES, SECTIONS, strict=True):
+            u = float(commands.get(valve, 0.0))
+            if self._disabled or not math.isfinite(u):
+                u, mode = 0.0, 0
+            else:
+                u, mode = min(max(u, -1.0), 1.0), 1
+            ok &= self._send(f"ValveCmd_{section}", {"Setpoint": round(u, 3), "Mode": mode})
+        self._tx_failing = 0 if ok else self._tx_failing + 1
+        if self._tx_failing >= self.tx_fail_ticks:
+            self._fault(f"CAN transmit queue full for {self._tx_failing} ticks")
+
+    def safe_state(self) -> None:
+        """Every valve to neutral and disabled, now; stays so until ``reset()``."""
+        self._disabled = True
+        self.write({})
+
+    def reset(self) -> None:
+        """Clear latched HAL faults and the valves' latched faults (ValveReset to all)."""
+        self.faults.clear()
+        self.error_frames = 0
+        self._tx_failing = 0
+        self._disabled = False
+        self._send("ValveReset", {"Section": 15})
+
+    def health(self) -> dict[str, ChannelHealth]:
+        return self._health
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "rejected": self.rejected,
+            "unknown_frames": self.unknown_frames,
+            "error_frames": self.error_frames,
+            "tx_errors": self.tx_errors,
+        }
+
+    def close(self) -> None:
+        if self._log is not None:
+            self._log.stop()
+        self.bus.shutdown()

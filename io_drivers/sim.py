@@ -1,0 +1,49 @@
+"""The HAL on the emulator in the same process (sim mode): each write advances one tick.
+
+Used with the simulated clock: the loop reads, computes, writes, and the write runs the plant
+for exactly one controller period, so the run is lockstep and reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from io_drivers.base import VALVES, ChannelHealth, Quality, Reading
+from plant_emulator.model import CraneEmulator
+from plant_emulator.sensors import CHANNELS, SensorSample
+
+
+class SimHal:
+    def __init__(self, emu: CraneEmulator) -> None:
+        self.emu = emu
+        self.channels = CHANNELS
+        self.faults: list[str] = []
+        self._health = {ch: ChannelHealth(period_s=emu.params.tick_s) for ch in CHANNELS}
+        self._cmd = [0.0] * len(VALVES)
+        self.sample, self.truth = emu.step(self._cmd)  # one tick at rest: the first sample
+
+    def read(self) -> Reading:
+        s: SensorSample = self.sample
+        q = {ch: Quality.OK if s.valid[ch] else Quality.MISSING for ch in CHANNELS}
+        for ch in CHANNELS:
+            self._health[ch].received += 1
+        return Reading(dict(s.values), dict.fromkeys(CHANNELS, 0.0), q)
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        for i, v in enumerate(VALVES):
+            u = float(commands.get(v, 0.0))
+            self._cmd[i] = u if math.isfinite(u) else 0.0
+        self.sample, self.truth = self.emu.step(self._cmd)
+
+    def safe_state(self) -> None:
+        self._cmd = [0.0] * len(VALVES)
+
+    def reset(self) -> None:
+        self.faults.clear()
+
+    def health(self) -> dict[str, ChannelHealth]:
+        return self._health
+
+    def close(self) -> None:
+        pass

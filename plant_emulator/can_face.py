@@ -1,0 +1,250 @@
+"""The emulator's CAN face: emulated valve modules and sensors on a python-can bus.
+
+Valve modules (one per section) behave like real proportional-valve electronics: a boot
+delay, then a boot-up heartbeat and a heartbeat every 100 ms; a status frame at its rate;
+commands checked (length, checksum, counter, range) and a bad one ignored and counted; once
+commands have started, when valid ones stop for ``command_timeout_s`` (default 0.1 s) the
+spool goes to neutral and a fault is latched until a ValveReset frame (after which the
+watchdog re-arms with the next command). Sensors send at their DBC rates. Faults to inject:
+a sensor that stops, garbage frames, error frames (bus-off), a valve that stops reporting.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import random
+import time
+from dataclasses import dataclass
+
+import can
+
+from io_drivers.can_frames import (
+    SECTIONS,
+    SENSOR_SIGNALS,
+    VALVE_NAMES,
+    Counters,
+    FrameError,
+    MessageMap,
+)
+from plant_emulator.model import CraneEmulator
+
+HEARTBEATS = {
+    **{f"Valve_{s}": f"Heartbeat_Valve_{s}" for s in SECTIONS},
+    "Slew_Encoder": "Heartbeat_Slew_Encoder",
+    **{f"Stroke_{s}": f"Heartbeat_Stroke_{s}" for s in ("Main", "Knuckle", "Telescope")},
+    **{f"Pressure_{s}": f"Heartbeat_Pressure_{s}" for s in SECTIONS[:4]},
+    "Hook_IMU": "Heartbeat_Hook_IMU",
+    "Wire_Sensor": "Heartbeat_Wire_Sensor",
+}
+SENSOR_MESSAGES = sorted(
+    {m for m, _, _ in SENSOR_SIGNALS.values() if not m.startswith("ValveStatus")}
+)
+
+
+@dataclass
+class ValveModule:
+    section: str
+    state: int = 3  # 0 ok, 1 fault, 2 disabled, 3 booting
+    fault_code: int = 0
+    setpoint: float = 0.0
+    last_cmd_ns: int = 0
+    commands: int = 0
+    rejected: int = 0
+    timeouts: int = 0
+    silent: bool = False  # fault injection: stops reporting
+    armed: bool = False  # the command watchdog runs from the first valid command on
+    enabled: bool = False  # the last command asked for motion (Mode 1)
+    timeouts_disabled: int = 0  # timeouts after the controller disabled the valve (shutdown)
+
+
+class CanDevices:
+    def __init__(
+        self,
+        emu: CraneEmulator,
+        bus: can.BusABC,
+        mm: MessageMap | None = None,
+        command_timeout_s: float = 0.1,
+        boot_delay_s: float = 0.3,
+        clock=time.monotonic_ns,
+        seed: int = 0,
+    ) -> None:
+        self.emu = emu
+        self.bus = bus
+        self.mm = mm or MessageMap()
+        self.timeout_ns = int(command_timeout_s * 1e9)
+        self.boot_ns = int(boot_delay_s * 1e9)
+        self.clock = clock
+        self.valves = {v: ValveModule(s) for v, s in zip(VALVE_NAMES, SECTIONS, strict=True)}
+        self._counters = Counters()
+        self._tx_counter: dict[str, int] = {}
+        self._tick_ms = round(emu.params.tick_s * 1000)
+        self.silenced: set[str] = set()  # sensor messages not sent (fault injection)
+        self._garbage = 0
+        self._error_frames = 0
+        self._rng = random.Random(seed)
+        self.start_ns = clock()
+        self.k = 0
+        self.sample, self.truth = emu.step([0.0] * 5)
+
+    # ---- fault injection ----
+    def stop_sensor(self, message: str, stopped: bool = True) -> None:
+        if message not in SENSOR_MESSAGES:
+            raise ValueError(f"unknown sensor message {message!r} ({', '.join(SENSOR_MESSAGES)})")
+        (self.silenced.add if stopped else self.silenced.discard)(message)
+
+    def silence_valve(self, valve: str, silent: bool = True) -> None:
+        self.valves[valve].silent = silent
+
+    def send_garbage(self, n: int = 1) -> None:
+        self._garbage += n
+
+    def send_error_frames(self, n: int = 1) -> None:
+        self._error_frames += n
+
+    # ---- bus traffic ----
+    def _send(self, name: str, signals: dict) -> None:
+        c = self._tx_counter.get(name, -1) + 1
+        self._tx_counter[name] = c
+        # a full queue on the device side is not an error here: the controller sees the gap
+        with contextlib.suppress(can.CanError):
+            self.bus.send(self.mm.encode(name, signals, c), timeout=0.0)
+
+    def _receive(self, now: int) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            if msg.is_error_frame:
+                continue
+            try:
+                name, sig = self.mm.decode(msg)
+            except FrameError:
+                if self.mm.name_of(msg.arbitration_id) in {f"ValveCmd_{s}" for s in SECTIONS}:
+                    self.valves[VALVE_NAMES[msg.arbitration_id - 0x200]].rejected += 1
+                continue
+            if name.startswith("ValveCmd_"):
+                v = self.valves[VALVE_NAMES[SECTIONS.index(name.removeprefix("ValveCmd_"))]]
+                if not self._counters.check(name, int(sig["AliveCounter"])):
+                    v.rejected += 1  # a counter jump: the frame is not trusted, timing goes on
+                    continue
+                v.commands += 1
+                v.last_cmd_ns = now
+                v.armed = True
+                v.enabled = sig["Mode"] == 1
+                if v.state == 0:
+                    v.setpoint = sig["Setpoint"] if v.enabled else 0.0
+            elif name == "ValveReset":
+                section = int(sig["Section"])
+                for i, v in enumerate(self.valves.values()):
+                    if section in (i, 15) and v.state == 1:
+                        v.state, v.fault_code, v.setpoint = 0, 0, 0.0
+                        v.last_cmd_ns = now
+                        v.armed = False
+
+    def tick(self) -> None:
+        """One 10 ms device cycle: take commands, run the plant, send what is due."""
+        now = self.clock()
+        self._receive(now)
+        booted = now - self.start_ns >= self.boot_ns
+        for v in self.valves.values():
+            if v.state == 3 and booted:
+                v.state = 0
+                v.last_cmd_ns = now
+                self._send(f"Heartbeat_Valve_{v.section}", {"NmtState": 0})  # boot-up
+            if v.state == 0 and v.armed and now - v.last_cmd_ns > self.timeout_ns:
+                v.state, v.fault_code, v.setpoint = 1, 1, 0.0  # command timeout: latch
+                if v.enabled:
+                    v.timeouts += 1
+                else:
+                    v.timeouts_disabled += 1
+        cmd = [v.setpoint if v.state == 0 else 0.0 for v in self.valves.values()]
+        self.sample, self.truth = self.emu.step(cmd)
+        self.k += 1
+        ms = self.k * self._tick_ms
+        self._send_sensors(ms)
+        for valve, v in self.valves.items():
+            if ms % round(self.mm.cycle_s("ValveStatus_Main") * 1000) == 0 and not v.silent:
+                spool = self.truth.spools.get(valve, 0.0) if valve != "winch" else 0.0
+                self._send(
+                    f"ValveStatus_{v.section}",
+                    {
+                        "ActualSpool": round(min(max(spool, -1.0), 1.0), 3),
+                        "State": v.state,
+                        "FaultCode": v.fault_code,
+                    },
+                )
+        if ms % 100 == 0:
+            for node, msg in HEARTBEATS.items():
+                if node.startswith("Valve_") and (
+                    self.valves[VALVE_NAMES[SECTIONS.index(node[6:])]].silent or not booted
+                ):
+                    continue
+                self._send(msg, {"NmtState": 5})
+        for _ in range(self._garbage):
+            data = bytes(self._rng.randrange(256) for _ in range(self._rng.choice((3, 8))))
+            frame_id = self._rng.choice((0x181, 0x190, 0x1A0, 0x280, 0x555))
+            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self._garbage = 0
+        for _ in range(self._error_frames):
+            self.bus.send(
+                can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8, data=bytes(8))
+            )
+        self._error_frames = 0
+
+    def _send_sensors(self, ms: int) -> None:
+        v = self.sample.values
+        due = {m for m in SENSOR_MESSAGES if ms % round(self.mm.cycle_s(m) * 1000) == 0}
+        due -= self.silenced
+        for ch, ok in self.sample.valid.items():  # a sensor without a value sends nothing
+            if not ok and ch in SENSOR_SIGNALS and ch not in ("imu_alpha", "imu_beta"):
+                due.discard(SENSOR_SIGNALS[ch][0])
+        if "SlewAngle" in due:
+            self._send("SlewAngle", {"Angle": v["slew_angle"]})
+        for a in ("Main", "Knuckle", "Telescope"):
+            if f"Stroke_{a}" in due:
+                vel = self.truth.velocities[a.lower()]
+                self._send(
+                    f"Stroke_{a}", {"Position": v[f"{a.lower()}_stroke"], "Velocity": round(vel, 4)}
+                )
+        for a in SECTIONS[:4]:
+            if f"Pressure_{a}" in due:
+                pa, pb = v[f"p_{a.lower()}_a"], v[f"p_{a.lower()}_b"]
+                self._send(f"Pressure_{a}", {"PressureA": _bar(pa), "PressureB": _bar(pb)})
+        if "HookIMU" in due:
+            qa = 0 if self.sample.valid["imu_alpha"] else 3
+            qb = 0 if self.sample.valid["imu_beta"] else 3
+            a = v["imu_alpha"] if qa == 0 else 0.0
+            b = v["imu_beta"] if qb == 0 else 0.0
+            self._send(
+                "HookIMU",
+                {
+                    "Alpha": _clip(a, 1.6),
+                    "Beta": _clip(b, 1.6),
+                    "AlphaQuality": qa,
+                    "BetaQuality": qb,
+                },
+            )
+        if "WireLength" in due:
+            self._send("WireLength", {"Length": v["wire_length"]})
+
+    def status(self) -> dict:
+        return {
+            v: {
+                "state": m.state,
+                "fault_code": m.fault_code,
+                "commands": m.commands,
+                "rejected": m.rejected,
+                "timeouts": m.timeouts,
+                "timeouts_after_disable": m.timeouts_disabled,
+            }
+            for v, m in self.valves.items()
+        }
+
+
+def _bar(p: float) -> float:
+    return round(min(max(p / 1e5, -10.0), 6000.0), 1) if math.isfinite(p) else 0.0
+
+
+def _clip(x: float, lim: float) -> float:
+    return round(min(max(x, -lim), lim), 4)

@@ -1,0 +1,62 @@
+"""Connects the control loop to a HAL: chain inputs from channels, chain outputs to valves.
+
+Every tick: a HAL fault, or a chain input whose channel is missing, stale or in error, puts
+the loop in its safe state within that tick (the valves get neutral in the same tick). The
+last usable value is passed on, so no NaN ever reaches a block.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from io_drivers.base import Quality
+from plant_emulator.sim_plant import SIGNAL_CHANNELS
+
+
+class HalIO:
+    def __init__(
+        self,
+        hal,
+        inputs: Sequence[str],
+        outputs: Sequence[str],
+        channel_of: dict[str, str] | None = None,
+    ) -> None:
+        mapping = {**SIGNAL_CHANNELS, **(channel_of or {})}
+        missing = [s for s in inputs if s not in mapping or mapping[s] not in hal.channels]
+        if missing:
+            raise ValueError(f"no HAL channel for chain inputs {missing}")
+        self.hal = hal
+        self._channels = [mapping[s] for s in inputs]
+        self._valves = [o.removeprefix("u_") for o in outputs]
+        self._last = [0.0] * len(inputs)
+        self._values = [0.0] * len(inputs)
+        self.on_fault: Callable[[str], None] | None = None
+        self.reading = None
+
+    def read_inputs(self) -> list[float]:
+        r = self.hal.read()
+        self.reading = r
+        problem = None
+        if self.hal.faults:
+            problem = "HAL: " + "; ".join(self.hal.faults)
+        for i, ch in enumerate(self._channels):
+            if r.usable(ch):
+                self._last[i] = r.values[ch]
+            elif problem is None:
+                q = r.quality.get(ch, Quality.MISSING)
+                problem = (
+                    f"sensor {ch} {q.name.lower()} (age {r.age_s.get(ch, float('inf')):.3f} s)"
+                )
+            self._values[i] = self._last[i]
+        if problem is not None and self.on_fault is not None:
+            self.on_fault(problem)
+        return self._values
+
+    def write_outputs(self, outputs: Sequence[float]) -> None:
+        self.hal.write(dict(zip(self._valves, outputs, strict=True)))
+
+    def safe_state(self) -> None:
+        self.hal.safe_state()
+
+    def reset(self) -> None:
+        self.hal.reset()
