@@ -56,6 +56,8 @@ class ValveModule:
     armed: bool = False  # the command watchdog runs from the first valid command on
     enabled: bool = False  # the last command asked for motion (Mode 1)
     timeouts_disabled: int = 0  # timeouts after the controller disabled the valve (shutdown)
+    max_gap_ns: int = 0  # longest time between two valid commands while armed
+    gaps_over_2_periods: int = 0
 
 
 class CanDevices:
@@ -128,6 +130,10 @@ class CanDevices:
                 if not self._counters.check(name, int(sig["AliveCounter"])):
                     v.rejected += 1  # a counter jump: the frame is not trusted, timing goes on
                     continue
+                if v.armed and v.state == 0:
+                    gap = now - v.last_cmd_ns
+                    v.max_gap_ns = max(v.max_gap_ns, gap)
+                    v.gaps_over_2_periods += gap > 2 * self._tick_ms * 1_000_000
                 v.commands += 1
                 v.last_cmd_ns = now
                 v.armed = True
@@ -237,6 +243,8 @@ class CanDevices:
                 "rejected": m.rejected,
                 "timeouts": m.timeouts,
                 "timeouts_after_disable": m.timeouts_disabled,
+                "max_command_gap_ms": m.max_gap_ns / 1e6,
+                "command_gaps_over_2_periods": m.gaps_over_2_periods,
             }
             for v, m in self.valves.items()
         }
