@@ -1,0 +1,272 @@
+"""HIL timing: sensor-to-command latency over CAN (udp_multicast) and Zenoh, and a soak run.
+
+    python benchmarks/bench_hil.py latency [seconds]   # both transports, default 30 s each
+    python benchmarks/bench_hil.py soak [seconds]      # crane hil, default 600 s
+
+latency: the emulator records when each main-stroke sensor message leaves it (by alive counter
+or sequence number); the runtime records, every tick, which of those it computed the valve
+command from and when that command left. Both run on one host, so CLOCK_MONOTONIC is shared.
+The CAN part runs inside a private network namespace (loopback only).
+
+soak: `crane hil` over udp_multicast in a private namespace with the valves' default 0.1 s
+command watchdog, a path repeated for the whole run; reports watchdog timeouts and command
+gaps seen at the valves (goal: 0 timeouts).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CAN = {"interface": "udp_multicast", "channel": "239.74.163.2", "port": 43113}
+
+
+def _realtime(step, seconds: float) -> None:
+    t0 = time.monotonic_ns()
+    for k in range(1, round(seconds / 0.01) + 1):
+        step()
+        time.sleep(max(t0 + k * 10_000_000 - time.monotonic_ns(), 0) / 1e9)
+
+
+def emu_can(out: str, seconds: float) -> None:
+    from io_drivers.can_hal import open_bus
+    from plant_emulator.can_face import CanDevices
+    from plant_emulator.model import CraneEmulator
+
+    sent: dict[int, int] = {}
+
+    class Recording(CanDevices):
+        def _send(self, name, signals):
+            if name == "Stroke_Main":
+                sent[(self._tx_counter.get(name, -1) + 1) & 0xF] = time.monotonic_ns()
+                self._sent.append(dict(sent))
+            super()._send(name, signals)
+
+    emu = CraneEmulator()
+    emu.reset()
+    dev = Recording(
+        emu, open_bus(CAN["interface"], CAN["channel"], port=CAN["port"]), command_timeout_s=1.0
+    )
+    dev._sent = []
+    log = []
+
+    def step():
+        dev.tick()
+        log.append((time.monotonic_ns(), dict(sent)))
+
+    _realtime(step, seconds + 2)
+    Path(out).write_text(json.dumps([[t, s] for t, s in log]))
+
+
+def run_can(out: str, seconds: float) -> None:
+    from config import CONFIG_DIR
+    from io_drivers.can_hal import CanHal, open_bus
+    from runtime.chain import load_controller
+    from runtime.clock import MonotonicClock
+    from runtime.hal_io import HalIO
+    from runtime.loop import ControlLoop
+
+    rows = []
+
+    class Recording(CanHal):
+        def write(self, commands):
+            super().write(commands)
+            rows.append((self._counters._last.get("Stroke_Main", -1), time.monotonic_ns()))
+
+    time.sleep(1.0)
+    hal = Recording(
+        open_bus(CAN["interface"], CAN["channel"], port=CAN["port"]), stale_periods=1000
+    )
+    cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
+    loop = ControlLoop(cfg, HalIO(hal, cfg.inputs, cfg.outputs), MonotonicClock())
+    loop.submit("path_start", points=[[0.3, 1.5, 1.7], [0.0, 1.3, 1.9]])
+    loop.run(max_ticks=round(seconds / 0.01))
+    Path(out).write_text(json.dumps(rows))
+
+
+def can_latency(seconds: float) -> np.ndarray:
+    with tempfile.TemporaryDirectory() as d:
+        script = (
+            "ip link set lo up && ip route add 224.0.0.0/4 dev lo && "
+            f"({sys.executable} {__file__} _emu_can {d}/emu.json {seconds} & "
+            f"{sys.executable} {__file__} _run_can {d}/run.json {seconds}; wait)"
+        )
+        subprocess.run(["unshare", "--net", "sh", "-c", script], check=True, cwd=ROOT)
+        emu = json.loads(Path(f"{d}/emu.json").read_text())
+        run = json.loads(Path(f"{d}/run.json").read_text())
+    # for each command: the send time of the sensor frame with that counter, the latest
+    # sent before the command (counters wrap every 16 frames)
+    times = np.array([t for t, _ in emu])
+    lat = []
+    for counter, t_cmd in run:
+        if counter < 0:
+            continue
+        i = np.searchsorted(times, t_cmd) - 1
+        if i < 0:
+            continue
+        t_sent = emu[i][1].get(str(counter))
+        if t_sent is not None and t_sent <= t_cmd:
+            lat.append((t_cmd - t_sent) / 1e6)
+    return np.array(lat)
+
+
+def zenoh_latency(seconds: float) -> np.ndarray:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with tempfile.TemporaryDirectory() as d:
+        emu = subprocess.Popen(
+            [sys.executable, __file__, "_emu_zenoh", f"{d}/emu.json", str(seconds), str(port)],
+            cwd=ROOT,
+        )
+        subprocess.run(
+            [sys.executable, __file__, "_run_zenoh", f"{d}/run.json", str(seconds), str(port)],
+            check=True,
+            cwd=ROOT,
+        )
+        emu.wait(timeout=60)
+        sent = {int(k): v for k, v in json.loads(Path(f"{d}/emu.json").read_text()).items()}
+        run = json.loads(Path(f"{d}/run.json").read_text())
+    return np.array([(t - sent[q]) / 1e6 for q, t in run if q in sent])
+
+
+def emu_zenoh(out: str, seconds: float, port: int) -> None:
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.node import EmulatorNode
+
+    sent: dict[int, int] = {}
+
+    class Recording(EmulatorNode):
+        def _tick(self):
+            r = super()._tick()
+            sent[self.seq] = time.monotonic_ns()
+            return r
+
+    emu = CraneEmulator()
+    emu.reset()
+    node = Recording(
+        emu, "bench", "realtime", listen=(f"tcp/127.0.0.1:{port}",), command_timeout_s=1.0
+    )
+    import threading
+
+    threading.Timer(seconds + 35, node.stop).start()
+    node.run()
+    Path(out).write_text(json.dumps(sent))
+
+
+def run_zenoh(out: str, seconds: float, port: int) -> None:
+    from config import CONFIG_DIR
+    from io_drivers.zenoh_hal import ZenohHal
+    from runtime.chain import load_controller
+    from runtime.clock import MonotonicClock
+    from runtime.hal_io import HalIO
+    from runtime.loop import ControlLoop
+
+    rows = []
+
+    class Recording(ZenohHal):
+        def write(self, commands):
+            super().write(commands)
+            rows.append((self._latest_seq, time.monotonic_ns()))
+
+    hal = Recording(
+        "bench", connect=(f"tcp/127.0.0.1:{port}",), stale_periods=1000, connect_timeout_s=60
+    )
+    cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
+    loop = ControlLoop(cfg, HalIO(hal, cfg.inputs, cfg.outputs), MonotonicClock())
+    loop.submit("path_start", points=[[0.3, 1.5, 1.7], [0.0, 1.3, 1.9]])
+    loop.run(max_ticks=round(seconds / 0.01))
+    list(hal.session.get("crane/bench/emulator/shutdown", timeout=5))
+    hal.close()
+    Path(out).write_text(json.dumps(rows))
+
+
+def soak(seconds: float) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "soak.yaml"
+        pts = [
+            "  - {slew: 0.3, main: 1.60, knuckle: 1.60}",
+            "  - {slew: 0.8, main: 1.55, knuckle: 1.95}",
+            "  - {slew: -0.2, main: 1.40, knuckle: 1.80}",
+            "  - {slew: 0.0, main: 1.30, knuckle: 1.90}",
+        ]
+        path.write_text(
+            "name: soak\npoints:\n" + "\n".join(pts * max(1, round(seconds / 55))) + "\n"
+        )
+        cmd = [
+            sys.executable,
+            "-m",
+            "runtime.cli",
+            "hil",
+            "--netns",
+            "--config",
+            "config/run/hil_udp.yaml",
+            "--path",
+            str(path),
+            "--out",
+            d,
+            "--max-seconds",
+            str(seconds + 60),
+        ]
+        subprocess.run(cmd, cwd=ROOT, check=False, stdout=subprocess.DEVNULL)
+        emu = json.loads((Path(d) / "emulator.json").read_text())
+        run = json.loads((Path(d) / "run.json").read_text())
+    v = emu["valves"].values()
+    timing = run["timing"]
+    print(f"soak {run['duration_s']:.0f} s over udp_multicast (netns), valve watchdog 0.1 s:")
+    print(f"  valve command timeouts while enabled: {sum(x['timeouts'] for x in v)} (goal 0)")
+    print(
+        f"  command gaps > 20 ms at the valves: {max(x['command_gaps_over_2_periods'] for x in v)}"
+    )
+    print(f"  longest command gap: {max(x['max_command_gap_ms'] for x in v):.1f} ms")
+    late_ms = timing["max_lateness_us"] / 1e3
+    print(f"  runtime overruns {run['overruns']}, max lateness {late_ms:.1f} ms")
+    print(f"  emulator late ticks {emu['late_ticks']}, runtime fault: {run['fault']}")
+
+
+def report(name: str, lat: np.ndarray) -> None:
+    p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
+    print(
+        f"{name:<28} n={len(lat):5d}  p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  max {lat.max():6.1f} ms"
+    )
+
+
+def main() -> None:
+    if sys.argv[1].startswith("_"):
+        fn = {
+            "_emu_can": emu_can,
+            "_run_can": run_can,
+            "_emu_zenoh": emu_zenoh,
+            "_run_zenoh": run_zenoh,
+        }[sys.argv[1]]
+        extra = [int(a) for a in sys.argv[4:]]
+        fn(sys.argv[2], float(sys.argv[3]), *extra)
+        return
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
+    )
+    default = 30.0 if sys.argv[1] == "latency" else 600.0
+    seconds = float(sys.argv[2]) if len(sys.argv) > 2 else default
+    if sys.argv[1] == "latency":
+        print("sensor message leaves the emulator -> the valve command computed from it leaves")
+        report("CAN udp_multicast (netns)", can_latency(seconds))
+        report("Zenoh (loopback)", zenoh_latency(seconds))
+    else:
+        soak(seconds)
+
+
+if __name__ == "__main__":
+    main()
