@@ -1,7 +1,7 @@
 """HIL timing: sensor-to-command latency over CAN (udp_multicast) and Zenoh, and a soak run.
 
     python benchmarks/bench_hil.py latency [seconds]   # both transports, default 30 s each
-    python benchmarks/bench_hil.py soak [seconds]      # crane hil, default 600 s
+    python benchmarks/bench_hil.py soak [seconds [watchdog_s]]  # crane hil, 600 s, 0.1 s
 
 latency: the emulator records when each main-stroke sensor message leaves it (by alive counter
 or sequence number); the runtime records, every tick, which of those it computed the valve
@@ -194,7 +194,7 @@ def run_zenoh(out: str, seconds: float, port: int) -> None:
     Path(out).write_text(json.dumps(rows))
 
 
-def soak(seconds: float) -> None:
+def soak(seconds: float, watchdog: float) -> None:
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "soak.yaml"
         pts = [
@@ -220,13 +220,17 @@ def soak(seconds: float) -> None:
             d,
             "--max-seconds",
             str(seconds + 60),
+            "--emulator-arg=--command-timeout",
+            f"--emulator-arg={watchdog}",
         ]
         subprocess.run(cmd, cwd=ROOT, check=False, stdout=subprocess.DEVNULL)
         emu = json.loads((Path(d) / "emulator.json").read_text())
         run = json.loads((Path(d) / "run.json").read_text())
     v = emu["valves"].values()
     timing = run["timing"]
-    print(f"soak {run['duration_s']:.0f} s over udp_multicast (netns), valve watchdog 0.1 s:")
+    print(
+        f"soak {run['duration_s']:.0f} s over udp_multicast (netns), valve watchdog {watchdog} s:"
+    )
     print(f"  valve command timeouts while enabled: {sum(x['timeouts'] for x in v)} (goal 0)")
     print(
         f"  command gaps > 20 ms at the valves: {max(x['command_gaps_over_2_periods'] for x in v)}"
@@ -265,7 +269,7 @@ def main() -> None:
         report("CAN udp_multicast (netns)", can_latency(seconds))
         report("Zenoh (loopback)", zenoh_latency(seconds))
     else:
-        soak(seconds)
+        soak(seconds, float(sys.argv[3]) if len(sys.argv) > 3 else 0.1)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"  # the emulator node listens here
+DEFAULT_RUNTIME_ENDPOINT = "tcp/127.0.0.1:7450"  # the runtime listens here for operators
 
 
 def zenoh_config(

@@ -10,7 +10,16 @@ COMMANDS = {
     "emulator": "run the plant emulator node, Zenoh or CAN (crane emulator --help)",
     "run": "run the controller runtime service from a run config (crane run --help)",
     "hil": "emulator and runtime as separate processes, supervised (crane hil --help)",
+    "sim": "the whole loop in one process, lockstep, as fast as the CPU allows",
+    "path": "start or stop a path on the running runtime (crane path start NAME|FILE, path stop)",
+    "estop": "emergency stop: all valves neutral at once, latched",
+    "reset": "clear a latched fault or e-stop",
+    "status": "state, path, progress, faults, loop timing (--watch to follow)",
+    "paths": "the paths the runtime knows",
+    "plot": "PNG figures of a run folder (crane plot RUN_DIR)",
+    "doctor": "report this machine's real-time and CAN capabilities",
 }
+CLIENT_COMMANDS = ("path", "estop", "reset", "status", "paths")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,6 +36,22 @@ def main(argv: list[str] | None = None) -> int:
         from runtime.demo import main as demo
 
         return demo()
+    if command in CLIENT_COMMANDS:
+        from runtime.client import main as client
+
+        return client(command, rest)
+    if command == "sim":
+        from runtime.simcmd import main as sim
+
+        return sim(rest)
+    if command == "plot":
+        from runtime.plot import main as plot
+
+        return plot(rest)
+    if command == "doctor":
+        from runtime.doctor import main as doctor
+
+        return doctor(rest)
     if command == "hil":
         from runtime.hil import main as hil
 

@@ -12,13 +12,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from control_blocks.path_generator import PathError, TrapezoidalPathGenerator
+from control_blocks.path_generator import TrapezoidalPathGenerator
 from runtime.chain import Chain, ControllerConfig
 from runtime.clock import Clock
 from runtime.recorder import TickRecorder
 from runtime.rt import RtStep, apply_rt, format_report, restore_gc
 from runtime.scheduler import FixedPeriodScheduler
 from runtime.slot import LatestValueSlot, Reply
+from runtime.supervisor import apply_command, state_of
 
 
 class LoopIO(Protocol):
@@ -51,6 +52,7 @@ class ControlLoop:
         self.chain = Chain(cfg, profile=profile)
         self.recorder = recorder
         self._on_safe_state = on_safe_state
+        self._estop_replies: list[Reply] = []
         self.slot = LatestValueSlot(
             on_superseded=lambda c: c.reply.set(False, "superseded by a newer command")
         )
@@ -66,6 +68,9 @@ class ControlLoop:
         self.path_node = nodes[0] if nodes else None
         self.path: TrapezoidalPathGenerator | None = nodes[0].block if nodes else None
         self.fault: str | None = None
+        self.estopped = False
+        self._estop_request = False
+        self.path_name = ""
         self.k = 0
         if hasattr(io, "on_fault"):
             io.on_fault = self.safe_state
@@ -74,8 +79,27 @@ class ControlLoop:
     # ---- from other threads ----
     def submit(self, kind: str, **args: Any) -> Reply:
         cmd = Command(kind, args)
+        if kind == "estop":  # a flag, not the slot: nothing can supersede it
+            self._estop_request = True
+            self._estop_replies.append(cmd.reply)
+            return cmd.reply
         self.slot.put(cmd)
         return cmd.reply
+
+    @property
+    def state(self):
+        return state_of(self)
+
+    def estop(self) -> None:
+        """Latched emergency stop: every valve neutral now, the path forgotten."""
+        self.estopped = True
+        if self.path is not None:
+            self.path.reset()
+        hal_safe = getattr(self.io, "safe_state", None)
+        if hal_safe is not None:
+            hal_safe()
+        else:
+            self.io.write_outputs(self._neutral)
 
     # ---- safety ----
     def safe_state(self, reason: str) -> None:
@@ -96,11 +120,18 @@ class ControlLoop:
     def tick(self, k: int) -> None:
         self.k = k
         inputs = self.io.read_inputs()
+        if self._estop_request:
+            self._estop_request = False
+            self.estop()
+            if self.recorder is not None:
+                self.recorder.command(k, "estop", {}, True)
+            while self._estop_replies:
+                self._estop_replies.pop().set(True, "e-stop: all valves neutral, latched")
         cmd = self.slot.take()
         if cmd is not None:
             self._apply(cmd, inputs)
         outputs = self.chain.step(inputs)
-        if self.fault is not None:
+        if self.fault is not None or self.estopped:
             outputs = self._neutral
         self.io.write_outputs(outputs)
         if self.recorder is not None:
@@ -127,47 +158,3 @@ class ControlLoop:
         if self.recorder is not None:
             self.recorder.command(self.k, cmd.kind, cmd.args, ok)
         cmd.reply.set(ok, message, data)
-
-
-def apply_command(
-    loop: ControlLoop, kind: str, args: dict, inputs: Sequence[float]
-) -> tuple[bool, str, dict]:
-    """Validate and apply one command at a tick boundary; nothing changes when it is refused."""
-    path = loop.path
-    if kind == "reset":
-        io_reset = getattr(loop.io, "reset", None)
-        if io_reset is not None:
-            io_reset()
-        loop.fault = None
-        loop.scheduler.safe_state_reason = None
-        if path is not None:
-            path.reset()
-        return True, "reset", {}
-    if loop.fault is not None and kind != "set_param":
-        return False, f"refused: in safe state ({loop.fault}); send reset first", {}
-    if kind == "path_start":
-        if path is None:
-            return False, "refused: this chain has no path generator", {}
-        start = None
-        if path.tracking_measured:  # first path since reset: start where the crane is
-            n_in = loop.chain.n_inputs
-            sig = loop.chain.signals
-            start = [inputs[i] if i < n_in else sig[i] for i in loop.path_node.in_idx]
-        try:
-            segments = path.start(args["points"], start=start, speeds=args.get("speeds"))
-        except (PathError, KeyError) as exc:
-            return False, f"refused: {exc}", {}
-        return True, "path started", {"duration_s": sum(s.duration for s in segments)}
-    if kind == "path_stop":
-        if path is None or path.state.value != "running":
-            return False, "refused: no path is running", {}
-        path.stop()
-        return True, "stopping along the ramps", {"stop_s": path.remaining_s}
-    if kind == "set_param":
-        try:
-            apply = loop.chain.prepare_parameter(args["block"], args["param"], args["value"])
-        except (ValueError, KeyError) as exc:
-            return False, f"refused: {exc}", {}
-        apply()
-        return True, f"{args['block']}.{args['param']} = {args['value']!r}", {}
-    return False, f"refused: unknown command {kind!r}", {}

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from config import ConfigError, CraneConfig, Section, load_yaml
+from config import ConfigError, CraneConfig, Section, load_yaml, parse_yaml
 
 
 @dataclass(frozen=True)
@@ -34,8 +34,11 @@ class PathSpec:
         return out
 
 
-def load_path(path: str | Path, crane: CraneConfig, axes: tuple[str, ...]) -> PathSpec:
-    data = load_yaml(path)
+def load_path(
+    path: str | Path, crane: CraneConfig, axes: tuple[str, ...], text: str | None = None
+) -> PathSpec:
+    """Load and check a path file (or ``text``, a path file's content, named ``path``)."""
+    data = load_yaml(path) if text is None else parse_yaml(text, path)
     root = Section(data, path)
     root.reject_unknown(("name", "description", "points"))
     raw_points = root.raw("points")

@@ -61,11 +61,13 @@ class LoopTiming:
     consecutive_overruns: int = 0
     max_lateness_ns: int = 0
     last_overrun_tick: int = -1
+    last_lateness_ns: int = 0
     lateness_hist: list[int] = field(default_factory=lambda: [0] * (len(LATENESS_EDGES_US) + 1))
     exec: ExecStats = field(default_factory=ExecStats)
 
     def record(self, lateness_ns: int, exec_ns: int) -> None:
         self.ticks += 1
+        self.last_lateness_ns = lateness_ns
         if self.ticks <= self.warmup_ticks:
             return
         if lateness_ns > self.max_lateness_ns:

@@ -55,7 +55,7 @@ def test_command_takes_effect_at_the_next_tick_boundary(cfg):
     "kind, args, message",
     [
         ("path_start", {"points": [[0.5, 2.5, 1.75]]}, "main = 2.5 is above its limit"),
-        ("path_stop", {}, "no path is running"),
+        ("path_stop", {}, "path_stop is not valid in IDLE: no path is running"),
         ("set_param", {"block": "pff_main", "param": "kp", "value": -1}, "'kp' must be in"),
         ("jump", {}, "unknown command 'jump'"),
     ],
@@ -77,7 +77,7 @@ def test_start_while_running_is_refused_and_the_path_goes_on(cfg):
     progress = loop.path.progress
     reply = loop.submit("path_start", points=PATH)
     loop.tick(50)
-    assert not reply.ok and "while running" in reply.message
+    assert not reply.ok and "not valid in RUNNING" in reply.message
     assert loop.path.progress > progress
 
 
@@ -101,7 +101,7 @@ def test_safe_state_puts_every_output_to_neutral_and_latches(cfg):
     assert io.written[-1] == [0.0, 0.0, 0.0]
     refused = loop.submit("path_start", points=PATH)
     loop.tick(301)
-    assert not refused.ok and "safe state" in refused.message
+    assert not refused.ok and "not valid in FAULT" in refused.message
     reset = loop.submit("reset")
     loop.tick(302)
     assert reset.ok and loop.fault is None
@@ -158,3 +158,38 @@ def test_two_simulated_runs_are_bit_identical(cfg):
     a, b = once(), once()
     assert a.duration_s > 20
     assert np.array_equal(a.signals, b.signals)
+
+
+def test_estop_cannot_be_superseded_and_latches_until_reset(cfg):
+    loop, io = make_loop(cfg)
+    loop.submit("path_start", points=PATH)
+    loop.run(max_ticks=300)
+    assert loop.state.value == "RUNNING" and any(abs(u) > 0.1 for u in io.written[-1])
+    stop = loop.submit("estop")
+    loop.submit("path_stop")  # a later command in the same tick does not cancel the e-stop
+    loop.tick(300)
+    assert stop.ok and loop.state.value == "ESTOP"
+    assert io.written[-1] == [0.0, 0.0, 0.0]  # neutral in that same tick
+    for cmd in ("path_start", "path_stop", "set_param"):
+        r = loop.submit(cmd, points=PATH, block="pff_main", param="kp", value=3.0)
+        loop.tick(301)
+        assert not r.ok and "not valid in ESTOP" in r.message
+    r = loop.submit("reset")
+    loop.tick(302)
+    assert r.ok and loop.state.value == "IDLE"
+
+
+def test_reset_while_moving_is_refused(cfg):
+    loop, _ = make_loop(cfg)
+    loop.submit("path_start", points=PATH)
+    loop.run(max_ticks=100)
+    r = loop.submit("reset")
+    loop.tick(100)
+    assert not r.ok and "not valid in RUNNING" in r.message
+    assert loop.state.value == "RUNNING"
+    loop.submit("path_stop")
+    loop.tick(101)
+    assert loop.state.value == "STOPPING"
+    r = loop.submit("reset")
+    loop.tick(102)
+    assert not r.ok and "not valid in STOPPING" in r.message

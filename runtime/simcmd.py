@@ -1,0 +1,128 @@
+"""`crane sim PATH_FILE --out DIR`: the whole loop in one process, lockstep, fast as the CPU.
+
+The same service as `crane run` (chain, supervisor, HAL, telemetry) with the simulated clock
+and the in-process emulator. Writes DIR/telemetry.csv (every tick) and DIR/summary.json, and
+prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from config import CONFIG_DIR, ConfigError, Section
+from io_drivers.base import HalError
+from runtime.chain import load_controller
+from runtime.paths import load_path
+from runtime.service import RunConfig, RuntimeService
+
+START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
+
+
+def controller_file(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    return CONFIG_DIR / "controllers" / f"{name}.yaml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="crane sim", description=__doc__.splitlines()[0])
+    ap.add_argument("path", help="path YAML file")
+    ap.add_argument("--out", required=True, help="folder for telemetry.csv and summary.json")
+    ap.add_argument("--controller", default="path_p_ff", help="controller name or YAML file")
+    ap.add_argument("--payload-mass", type=float, default=62.5, help="kg (default 62.5)")
+    ap.add_argument("--wire-length", type=float, default=2.0, help="m (default 2.0)")
+    ap.add_argument("--settle", type=float, default=2.0, help="s simulated after the path ends")
+    ap.add_argument("--json", action="store_true", help="print the summary as JSON")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        cfg = load_controller(controller_file(args.controller))
+        hal = Section(
+            {
+                "backend": "sim",
+                "sim": {
+                    "payload_mass": args.payload_mass,
+                    "wire_length": args.wire_length,
+                    "pose": START,
+                },
+            },
+            "crane sim",
+            "hal",
+        )
+        rc = RunConfig("crane sim", cfg, "sim", "simulated", hal, [], {})
+        svc = RuntimeService(rc, Path(args.out), lockstep_telemetry=True)
+        spec = load_path(args.path, cfg.crane, svc.axes)
+    except (ConfigError, HalError, ValueError) as exc:
+        print(f"crane sim: {exc}", file=sys.stderr)
+        return 1
+    svc.io.read_inputs()
+    reply = svc.loop.submit(
+        "path_start",
+        points=spec.resolve(svc.measured_positions()),
+        speeds=spec.speeds,
+        name=spec.name,
+    )
+    settle = [math.ceil(args.settle / cfg.ts)]
+    show = not args.no_progress and sys.stderr.isatty()
+    t0 = time.perf_counter()
+
+    def tick(k: int) -> bool:
+        svc.tick(k)
+        if k == 0 and not reply.ok:
+            return False
+        path = svc.loop.path
+        if show and k % 100 == 0:
+            bar = int(40 * path.progress)
+            print(
+                f"\r[{'#' * bar}{'.' * (40 - bar)}] {100 * path.progress:5.1f} %",
+                end="",
+                file=sys.stderr,
+            )
+        if svc.loop.state.value != "RUNNING" and k > 0:
+            settle[0] -= 1
+            return settle[0] > 0 and svc.loop.fault is None
+        return True
+
+    svc.telemetry.start()
+    try:
+        svc.loop.scheduler.run(tick, math.ceil(3600 / cfg.ts))
+    finally:
+        svc.close()
+    if show:
+        print(file=sys.stderr)
+    if not reply.ok:
+        print(f"crane sim: {reply.message}", file=sys.stderr)
+        return 1
+    summary = svc.summary()
+    summary["path"] = spec.name
+    summary["controller"] = cfg.name
+    summary["wall_s"] = time.perf_counter() - t0
+    Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"path {spec.name!r} with {cfg.name}: {summary['duration_s']:.1f} s simulated "
+            f"in {summary['wall_s']:.1f} s"
+        )
+        print(f"{'actuator':<10}{'max |e|':>10}{'rms e':>10}{'peak |u|':>10}")
+        for a, s in summary["actuators"].items():
+            print(
+                f"{a:<10}{s['max_abs_error']:>10.4f}{s['rms_error']:>10.4f}{s['peak_abs_u']:>10.3f}"
+            )
+        if "payload" in summary:
+            p = summary["payload"]
+            print(
+                f"payload swing rms: alpha {p['rms_alpha']:.4f} rad, beta {p['rms_beta']:.4f} rad"
+            )
+        print(
+            f"energy drawn {summary['energy_j'] / 1e3:.1f} kJ, overruns {summary['overruns']}, "
+            f"telemetry {summary['telemetry']['written']} rows -> {args.out}"
+        )
+    return 0 if summary["fault"] is None else 1

@@ -1,0 +1,111 @@
+"""The supervisor: the runtime's states and which operator command is valid in which.
+
+| state | meaning | valid commands |
+|---|---|---|
+| IDLE | holding position, no path | path_start, estop, set_param, (reset: no-op) |
+| RUNNING | following a path | path_stop, estop, set_param |
+| STOPPING | controlled stop along the ramps | estop, set_param |
+| FAULT | a fault latched the safe state: valves neutral | reset, estop |
+| ESTOP | operator emergency stop, latched: valves neutral | reset |
+
+A command that is not valid in the current state is refused with the reason and changes
+nothing. E-stop does not go through the command slot: it is a flag the loop checks first in
+every tick, so no other command can supersede it and the valves are neutral in that tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from enum import Enum
+
+from control_blocks.path_generator import PathError
+
+
+class State(Enum):
+    IDLE = "IDLE"
+    RUNNING = "RUNNING"
+    STOPPING = "STOPPING"
+    FAULT = "FAULT"
+    ESTOP = "ESTOP"
+
+
+VALID = {
+    State.IDLE: {"path_start", "set_param", "reset", "estop"},
+    State.RUNNING: {"path_stop", "set_param", "estop"},
+    State.STOPPING: {"set_param", "estop"},
+    State.FAULT: {"reset", "estop"},
+    State.ESTOP: {"reset"},
+}
+COMMANDS = ("path_start", "path_stop", "set_param", "reset", "estop")
+
+
+def state_of(loop) -> State:
+    if loop.estopped:
+        return State.ESTOP
+    if loop.fault is not None:
+        return State.FAULT
+    path = loop.path
+    if path is not None and path.state.value == "running":
+        return State.RUNNING
+    if path is not None and path.state.value == "stopping":
+        return State.STOPPING
+    return State.IDLE
+
+
+def apply_command(loop, kind: str, args: dict, inputs: Sequence[float]) -> tuple[bool, str, dict]:
+    """Validate and apply one command at a tick boundary; nothing changes when it is refused."""
+    if kind not in COMMANDS:
+        return False, f"refused: unknown command {kind!r} (commands: {', '.join(COMMANDS)})", {}
+    state = state_of(loop)
+    if kind not in VALID[state]:
+        why = {
+            State.RUNNING: "a path is running; stop it first",
+            State.STOPPING: "the crane is stopping",
+            State.FAULT: f"in FAULT ({loop.fault}); send reset first",
+            State.ESTOP: "e-stop is latched; send reset first",
+            State.IDLE: "no path is running",
+        }[state]
+        return False, f"refused: {kind} is not valid in {state.value}: {why}", {}
+    path = loop.path
+    if kind == "estop":
+        loop.estop()
+        return True, "e-stop: all valves neutral, latched", {}
+    if kind == "reset":
+        if state is State.IDLE:
+            return True, "nothing to reset", {}
+        io_reset = getattr(loop.io, "reset", None)
+        if io_reset is not None:
+            io_reset()
+        loop.fault = None
+        loop.estopped = False
+        loop.scheduler.safe_state_reason = None
+        if path is not None:
+            path.reset()
+        return True, "reset: IDLE, holding the measured position", {}
+    if kind == "path_start":
+        if path is None:
+            return False, "refused: this chain has no path generator", {}
+        start = None
+        if path.tracking_measured:  # first path since reset: start where the crane is
+            n_in = loop.chain.n_inputs
+            sig = loop.chain.signals
+            start = [inputs[i] if i < n_in else sig[i] for i in loop.path_node.in_idx]
+        try:
+            segments = path.start(args["points"], start=start, speeds=args.get("speeds"))
+        except KeyError:
+            return False, "refused: path_start needs 'points'", {}
+        except (PathError, TypeError, ValueError) as exc:
+            return False, f"refused: {exc}", {}
+        loop.path_name = args.get("name", "")
+        return True, "path started", {"duration_s": sum(s.duration for s in segments)}
+    if kind == "path_stop":
+        path.stop()
+        return True, "stopping along the ramps", {"stop_s": path.remaining_s}
+    try:  # set_param
+        apply = loop.chain.prepare_parameter(args["block"], args["param"], args["value"])
+    except KeyError as exc:
+        return False, f"refused: set_param needs {exc.args[0]!r}", {}
+    except ValueError as exc:
+        return False, f"refused: {exc}", {}
+    apply()
+    return True, f"{args['block']}.{args['param']} = {args['value']!r}", {}
