@@ -1,61 +1,125 @@
-"""`crane demo`: the best end-to-end run that exists, and what it shows.
+"""`crane demo`: the main job, end to end, as it runs on a crane.
 
-The 3-actuator point-to-point path of config/paths/demo.yaml (Paper A style) through the real
-control chain (trapezoidal path generator, P + velocity feedforward, continuous deadband
-compensation) on the scheduler with the simulated clock, against the physical HMF 2020K4
-emulator in the same process (hydraulics, counterbalance valves, linkages, flexibility and a
-62.5 kg payload on a 2 m wire), reading its noisy, quantised sensors. It prints the tracking
-summary and checks row A1 of TARGETS.md.
+Three processes on this machine, talking only over Zenoh on loopback: the HMF 2020K4
+emulator node (real time, 62.5 kg payload on 2 m), the runtime service (`crane run` with the
+Zenoh HAL), and the operator CLI, which starts the Paper A style 3-actuator path
+(config/paths/demo.yaml) and watches it finish. Then the runtime is stopped and its summary
+is printed and checked against row A1 of TARGETS.md. Run folder: runs/demo/.
 """
 
 from __future__ import annotations
 
+import json
+import signal
+import socket
+import subprocess
+import sys
 import time
-
-import numpy as np
+from pathlib import Path
 
 from config import CONFIG_DIR
-from plant_emulator.model import CraneEmulator
-from plant_emulator.sim_plant import EmulatorPlant
-from runtime.chain import load_controller
-from runtime.paths import load_path
-from runtime.sim import run_path, tracking_summary
 
 AXES = ("slew", "main", "knuckle")
-START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
 
-def main() -> int:
-    cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
-    spec = load_path(CONFIG_DIR / "paths" / "demo.yaml", cfg.crane, AXES)
-    points = spec.resolve([START[a] for a in AXES])
-    t0 = time.perf_counter()
-    emu = CraneEmulator()
-    emu.reset(pose=START, payload_mass=62.5, wire_length=2.0)
-    plant = EmulatorPlant(emu, cfg.inputs, cfg.outputs)
-    result = run_path(cfg, plant, points, spec.speeds)
-    wall = time.perf_counter() - t0
-    s = tracking_summary(result, AXES)
-    print(f"crane demo: path {spec.name!r} ({len(points)} points), controller {cfg.name}")
-    print("plant: HMF 2020K4 emulator in-process, 62.5 kg payload on 2 m, sensors with noise")
-    print(f"simulated {result.duration_s:.1f} s in {wall:.1f} s, overruns {result.overruns}")
-    print(f"{'actuator':<10}{'unit':<6}{'max |e|':>10}{'rms e':>10}{'peak |u|':>10}")
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _crane(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, **kw
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    out = Path("runs/demo")
+    out.mkdir(parents=True, exist_ok=True)
+    emu_ep = f"tcp/127.0.0.1:{_free_port()}"
+    rt_ep = f"tcp/127.0.0.1:{_free_port()}"
+    cli = ["--connect", rt_ep]
+    print("crane demo: emulator node, runtime service and operator CLI as separate processes")
+    emu = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "runtime.cli",
+            "emulator",
+            "--listen",
+            emu_ep,
+            "--payload-mass",
+            "62.5",
+        ],
+        stdout=subprocess.DEVNULL,
+    )
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "runtime.cli",
+            "run",
+            "--config",
+            str(CONFIG_DIR / "run" / "sil_zenoh.yaml"),
+            "--emulator",
+            emu_ep,
+            "--listen",
+            rt_ep,
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while _crane("status", *cli, "--json").returncode != 0:
+            if time.monotonic() > deadline or run.poll() is not None or emu.poll() is not None:
+                print("crane demo: the runtime did not come up", file=sys.stderr)
+                return 1
+            time.sleep(0.5)
+        print(f"runtime up; operator: crane path start demo {' '.join(cli)}")
+        started = _crane("path", "start", "demo", *cli)
+        print("  " + (started.stdout or started.stderr).strip())
+        if started.returncode != 0:
+            return 1
+        last = -1
+        while True:
+            time.sleep(1.0)
+            st = json.loads(_crane("status", *cli, "--json").stdout)
+            pct = int(100 * st["progress"])
+            if pct // 10 != last // 10:
+                print(f"  {st['state']:<8} {pct:3d} %  {st['remaining_s']:5.1f} s left")
+                last = pct
+            if st["state"] != "RUNNING":
+                break
+        time.sleep(2.0)  # settle
+    finally:
+        run.send_signal(signal.SIGINT)
+        run.wait(timeout=30)
+        emu.send_signal(signal.SIGINT)
+        try:
+            emu.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emu.kill()
+    summary = json.loads((out / "summary.json").read_text())
+    s = summary["actuators"]
+    print(f"\nrun summary ({out}/summary.json, telemetry.csv; `crane plot {out}` draws it):")
+    print(f"{'actuator':<10}{'max |e|':>10}{'rms e':>10}{'peak |u|':>10}")
     for a in AXES:
-        unit = cfg.crane.actuators[a].unit
         print(
-            f"{a:<10}{unit:<6}{s[a]['max_abs_error']:>10.4f}{s[a]['rms_error']:>10.4f}"
-            f"{s[a]['peak_abs_u']:>10.3f}"
+            f"{a:<10}{s[a]['max_abs_error']:>10.4f}{s[a]['rms_error']:>10.4f}{s[a]['peak_abs_u']:>10.3f}"
         )
-    swing = np.array([t.alpha for t in plant.truths])
-    print(f"payload swing alpha: rms {np.sqrt(np.mean(swing**2)):.4f} rad")
+    t = summary["timing"]
+    late_ms = t["max_lateness_us"] / 1e3
+    print(f"loop: {t['ticks']} ticks, {t['overruns']} overruns, max lateness {late_ms:.1f} ms")
     ok_err = (
         s["slew"]["max_abs_error"] < 0.04
-        and s["main"]["max_abs_error"] < 0.010
-        and s["knuckle"]["max_abs_error"] < 0.010
+        and s["main"]["max_abs_error"] < 0.01
+        and s["knuckle"]["max_abs_error"] < 0.01
     )
-    peaks = [s[a]["peak_abs_u"] for a in AXES]
-    ok_peak = all(0.7 <= p <= 0.9 for p in peaks)
-    verdict = "PASS" if ok_err and ok_peak and result.fault is None else "FAIL"
+    ok_peak = all(0.7 <= s[a]["peak_abs_u"] <= 0.9 for a in AXES)
+    verdict = "PASS" if ok_err and ok_peak and summary["fault"] is None else "FAIL"
     print(
         f"A1 (TARGETS.md): errors < 10 mm / 0.04 rad {'yes' if ok_err else 'NO'}, "
         f"valve peaks near 0.8 {'yes' if ok_peak else 'NO'} -> {verdict}"

@@ -47,7 +47,7 @@ def load_run_config(path: str | Path) -> RunConfig:
     path = Path(path)
     root = Section(load_yaml(path), path)
     root.reject_unknown(
-        ("controller", "crane_id", "clock", "hal", "rt", "scheduler", "description")
+        ("controller", "crane_id", "clock", "hal", "rt", "scheduler", "zenoh", "description")
     )
     ctrl_path = (path.parent / root.string("controller")).resolve()
     if not ctrl_path.exists():
@@ -318,12 +318,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-commands", action="store_true", help="do not serve operator commands on Zenoh"
     )
+    ap.add_argument(
+        "--emulator", action="append", default=[], help="zenoh backend: emulator endpoint"
+    )
     args = ap.parse_args(argv)
     try:
         rc = load_run_config(args.config)
     except ConfigError as exc:
         print(f"crane run: {exc}", file=sys.stderr)
         return 1
+    if args.emulator:
+        if rc.hal.string("backend") != "zenoh":
+            print("crane run: --emulator needs the zenoh HAL backend", file=sys.stderr)
+            return 2
+        rc.hal.data["zenoh"] = {**rc.hal.data.get("zenoh", {}), "connect": args.emulator}
     session = None
     if not args.no_commands:
         import zenoh
