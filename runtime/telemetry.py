@@ -75,7 +75,7 @@ class Telemetry:
         idx = np.arange(self._tail, head) % self._cap
         block = self._ring[idx]
         if self._file is not None:
-            np.savetxt(self._file, block, delimiter=",", fmt="%.9g")
+            np.savetxt(self._file, block, delimiter=",", fmt="%.10g")
         self.written += len(block)
         self._tail = head
         if self._publish is not None:

@@ -8,3 +8,13 @@ hal:
   can:
     interface: socketcan
     channel: can0
+# Operators reach the runtime over the crane's network, so Zenoh authenticates every peer:
+# only the identities in the dictionary (user:password lines: the operator consoles and this
+# runtime) can join; a session with a wrong or missing credential gets no command through and
+# sees no telemetry. Create the files with deploy/make-credentials.sh.
+zenoh:
+  listen: ["tcp/0.0.0.0:7450"]
+  auth:
+    user: runtime
+    password_file: /etc/crane/zenoh-runtime.password
+    dictionary_file: /etc/crane/zenoh-users.txt
