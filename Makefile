@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint format bench clean
+.PHONY: demo test lint format bench reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,9 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_tick.py
 	$(BIN)/python benchmarks/bench_emulator.py
+
+reproduce: $(STAMP)
+	$(BIN)/crane reproduce
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -34,3 +34,27 @@ class PositionFeedforward:
         if u < -self.u_max:
             return -self.u_max
         return u
+
+
+class PositionFeedback:
+    """The feedback term of Eq. 3.22: e = x_ref - x and u = kp e (outputs ``u`` and ``e``).
+
+    Used where the feedforward is a block of its own (the adaptive feedforward, Paper B).
+    """
+
+    inputs = ("x_ref", "x")
+    outputs = ("u", "e")
+    tunable = ("kp",)
+
+    def __init__(self, kp: float) -> None:
+        self.kp = check_range("kp", kp, 0.0, 1e4)
+        self._out = [0.0, 0.0]
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x_ref: float, x: float) -> list[float]:
+        e = x_ref - x
+        self._out[0] = self.kp * e
+        self._out[1] = e
+        return self._out

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from config import ConfigError, CraneConfig, Section
+from control_blocks.adaptive import DifferentialAdaptiveFeedforward
 from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
-from control_blocks.feedback import PositionFeedforward
+from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
 from control_blocks.integrators import BackwardDifference, BackwardEulerIntegrator
 from control_blocks.path_generator import TrapezoidalPathGenerator
@@ -61,6 +63,32 @@ def _position_feedforward(p: Section, axis: str | None, ctx: BuildContext) -> Po
     )
 
 
+def _position_feedback(p: Section, axis: str | None, ctx: BuildContext) -> PositionFeedback:
+    a = _actuator(axis, ctx, p)
+    return PositionFeedback(kp=p.number("kp", a.kp if a else ...))
+
+
+def _adaptive(p: Section, axis: str | None, ctx: BuildContext) -> DifferentialAdaptiveFeedforward:
+    block = DifferentialAdaptiveFeedforward(
+        ctx.ts,
+        rule=p.string("rule", "mit", choices=("mit", "sign_sign")),
+        gamma=p.number("gamma", 200.0),
+        z_out=p.number("z_out", 0.0),
+        z_in=p.number("z_in", 0.0),
+        z_min=p.number("z_min", 0.0),
+        z_max=p.number("z_max", 200.0),
+        k_tanh=p.number("k_tanh", 100.0),
+        freeze=p.boolean("freeze", False),
+    )
+    block.state_file = p.string("state_file", None) if p.has("state_file") else None
+    if block.state_file and Path(block.state_file).exists():
+        try:
+            block.load(block.state_file)
+        except ValueError as exc:
+            raise p.error("state_file", str(exc)) from None
+    return block
+
+
 def _deadband(cls):
     def build(p: Section, axis: str | None, ctx: BuildContext):
         a = _actuator(axis, ctx, p)
@@ -82,6 +110,8 @@ def _high_pass(p: Section, axis: str | None, ctx: BuildContext) -> HighPass:
 BLOCK_TYPES: dict[str, Builder] = {
     "path_generator": _path_generator,
     "position_feedforward": _position_feedforward,
+    "position_feedback": _position_feedback,
+    "adaptive_feedforward": _adaptive,
     "deadband": _deadband(DeadbandCompensation),
     "deadband_continuous": _deadband(ContinuousDeadbandCompensation),
     "high_pass": _high_pass,

@@ -278,6 +278,16 @@ class Chain:
     def blocks_of_type(self, type_name: str) -> list[Any]:
         return [n.block for n in self.nodes if n.type == type_name]
 
+    def save_states(self) -> list[str]:
+        """Save every block that keeps learned state (``state_file`` set); returns the files."""
+        saved = []
+        for n in self.nodes:
+            f = getattr(n.block, "state_file", None)
+            if f:
+                n.block.save(f)
+                saved.append(f)
+        return saved
+
     def block_timing(self) -> dict[str, dict]:
         return {n.name: n.stats.summary_us() for n in self.nodes}
 

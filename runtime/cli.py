@@ -18,6 +18,7 @@ COMMANDS = {
     "paths": "the paths the runtime knows",
     "plot": "PNG figures of a run folder (crane plot RUN_DIR)",
     "doctor": "report this machine's real-time and CAN capabilities",
+    "reproduce": "run the seed's scenarios on the emulator and print the comparison table",
 }
 CLIENT_COMMANDS = ("path", "estop", "reset", "status", "paths")
 
@@ -48,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
         from runtime.plot import main as plot
 
         return plot(rest)
+    if command == "reproduce":
+        from runtime.reproduce import main as reproduce
+
+        return reproduce(rest)
     if command == "doctor":
         from runtime.doctor import main as doctor
 

@@ -296,6 +296,7 @@ class RuntimeService:
         return out
 
     def close(self) -> None:
+        self.loop.chain.save_states()  # a trained crane starts trained
         self.telemetry.close()
         if self.server is not None:
             self.server.close()
