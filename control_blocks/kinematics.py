@@ -181,6 +181,41 @@ class CraneGeometry:
             ]
         )
 
+    def planar_determinant(self, th_k: float, x_t: float = 0.0) -> float:
+        """Determinant of the boom plane's Jacobian (m^2), the denominator of Eq. 2.95-2.100:
+        zero when the knuckle boom is stretched in line with the main boom (a singularity)."""
+        l2x, l2z, l3z = self.l3, self.l4, self.l6
+        l3x = self.l5 + x_t
+        ck, sk = math.cos(th_k), math.sin(th_k)
+        return -l2x * l3x * sk + l2x * l3z * ck + l2z * l3x * ck + l2z * l3z * sk
+
+    def joint_rates(
+        self,
+        th_s: float,
+        th_m: float,
+        th_k: float,
+        vx: float,
+        vy: float,
+        vz: float,
+        x_t: float = 0.0,
+    ) -> tuple[float, float, float]:
+        """J^-1 (vx, vy, vz): Eq. 2.89-2.100 in scalar form (no arrays, for the 10 ms loop)."""
+        l2x, l2z, l3z = self.l3, self.l4, self.l6
+        l3x = self.l5 + x_t
+        cs, ss = math.cos(th_s), math.sin(th_s)
+        cm, sm = math.cos(th_m), math.sin(th_m)
+        ck, sk = math.cos(th_k), math.sin(th_k)
+        cmk, smk = math.cos(th_m + th_k), math.sin(th_m + th_k)
+        radial = -self.l1 + l2x * cm - l2z * sm + l3x * cmk + l3z * smk
+        den = -l2x * l3x * sk + l2x * l3z * ck + l2z * l3x * ck + l2z * l3z * sk
+        tip_arm = l3x * cmk + l3z * smk
+        boom = l2x * cm - l2z * sm + l3x * cmk + l3z * smk
+        horizontal = cs * vx + ss * vy  # the radial component of the tip velocity
+        rate_s = (-ss * vx + cs * vy) / radial  # Eq. 2.89, 2.92-2.94
+        rate_m = (-tip_arm * horizontal + (-l3x * smk + l3z * cmk) * vz) / den  # 2.90, 2.95-2.97
+        rate_k = (boom * horizontal + (l2x * sm + l2z * cm + l3x * smk - l3z * cmk) * vz) / den
+        return rate_s, rate_m, rate_k
+
     def inverse_jacobian_3d(
         self, th_s: float, th_m: float, th_k: float, x_t: float = 0.0
     ) -> np.ndarray:

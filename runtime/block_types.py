@@ -14,6 +14,7 @@ from typing import Any
 
 from config import ConfigError, CraneConfig, Section
 from control_blocks.adaptive import DifferentialAdaptiveFeedforward
+from control_blocks.anti_swing import AntiSwingVelocity
 from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
@@ -89,6 +90,19 @@ def _adaptive(p: Section, axis: str | None, ctx: BuildContext) -> DifferentialAd
     return block
 
 
+def _anti_swing(p: Section, axis: str | None, ctx: BuildContext) -> AntiSwingVelocity:
+    return AntiSwingVelocity(
+        ctx.crane.geometry,
+        ka=p.number("ka", None) if p.has("ka") else None,
+        zeta=p.number("zeta", None) if p.has("zeta") else None,
+        planar=p.boolean("planar", False),
+        x_t=p.number("x_t", 0.0),
+        max_rate=p.number("max_rate", 0.02),
+        max_slew_rate=p.number("max_slew_rate", 0.05),
+        det_full=p.number("det_full", 3.0),
+    )
+
+
 def _deadband(cls):
     def build(p: Section, axis: str | None, ctx: BuildContext):
         a = _actuator(axis, ctx, p)
@@ -112,6 +126,7 @@ BLOCK_TYPES: dict[str, Builder] = {
     "position_feedforward": _position_feedforward,
     "position_feedback": _position_feedback,
     "adaptive_feedforward": _adaptive,
+    "anti_swing": _anti_swing,
     "deadband": _deadband(DeadbandCompensation),
     "deadband_continuous": _deadband(ContinuousDeadbandCompensation),
     "high_pass": _high_pass,
@@ -122,8 +137,8 @@ BLOCK_TYPES: dict[str, Builder] = {
     "integrator": lambda p, axis, ctx: BackwardEulerIntegrator(
         ctx.ts,
         p.number("initial", 0.0),
-        p.number("lower", float("-inf")),
-        p.number("upper", float("inf")),
+        p.number("lower") if p.has("lower") else float("-inf"),
+        p.number("upper") if p.has("upper") else float("inf"),
     ),
     "differentiator": lambda p, axis, ctx: BackwardDifference(
         ctx.ts, p.number("wf", None) if p.has("wf") else None

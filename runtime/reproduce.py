@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -41,25 +42,42 @@ def knuckle_cycles(n: int) -> list[list[float]]:
     return pts
 
 
-def simulate(controller: str, points, mismatch: dict | None = None, payload: float = 0.0):
-    """One lockstep run; ``mismatch`` scales emulator cylinder parameters (name -> factors)."""
+def simulate(
+    controller: str,
+    points,
+    mismatch: dict | None = None,
+    payload: float = 0.0,
+    alpha0: float = 0.0,
+    impulse: tuple[float, float, float] | None = None,
+    hold_s: float = 1.0,
+    overrides: dict | None = None,
+):
+    """One lockstep run; ``mismatch`` scales emulator cylinder parameters (name -> factors),
+    ``overrides`` sets block parameters ({block: {param: value}}) before the run."""
     params = load_emulator()
     for cyl, factors in (mismatch or {}).items():
         c = params.cylinder(cyl)
         for attr, f in factors.items():
             setattr(c, attr, getattr(c, attr) * f)
     emu = CraneEmulator(params)
-    emu.reset(pose=START, payload_mass=payload)
+    emu.reset(pose=START, payload_mass=payload, alpha=alpha0)
     cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
     plant = EmulatorPlant(emu, cfg.inputs, cfg.outputs)
+    if impulse is not None:
+        emu.payload_impulse(impulse)
     from runtime.clock import SimulatedClock
     from runtime.loop import ControlLoop
     from runtime.sim import _PlantIO, run_until_path_done
 
     loop = ControlLoop(cfg, _PlantIO(plant), SimulatedClock(), profile=False)
+    for block, values in (overrides or {}).items():
+        for name, value in values.items():
+            setattr(loop.chain.block(block), name, value)
     reply = loop.submit("path_start", points=points)
-    log = run_until_path_done(loop, reply, settle_s=1.0, max_s=3600)
-    return log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault), loop.chain, params
+    log = run_until_path_done(loop, reply, settle_s=hold_s, max_s=3600)
+    res = log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault)
+    res.truths = plant.truths
+    return res, loop.chain, params
 
 
 def rms_after(res: SimResult, axis: str, fraction: float) -> float:
@@ -113,7 +131,100 @@ def b2(cycles: int = 22) -> Row:
     )
 
 
-SCENARIOS = {"B1": b1, "B2": b2}
+def swing_rms(res) -> tuple[float, float]:
+    a = np.array([t.alpha for t in res.truths])
+    b = np.array([t.beta for t in res.truths])
+    return float(np.sqrt(np.mean(a**2))), float(np.sqrt(np.mean(b**2)))
+
+
+def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> float:
+    """Damping ratio of a released swing: least-squares fit of a damped sinusoid
+    A exp(-zeta wn t) sin(wn sqrt(1 - zeta^2) t + phi) over the first two pendulum periods."""
+    from scipy.optimize import curve_fit
+
+    wn = math.sqrt(9.81 / wire_length)
+    n = round(2 * 2 * math.pi / wn / ts)
+    t = np.arange(min(n, len(alpha))) * ts
+    y = alpha[: len(t)]
+
+    def model(t, amp, zeta, phi):
+        z = min(max(zeta, 0.0), 0.99)
+        return amp * np.exp(-z * wn * t) * np.sin(wn * math.sqrt(1 - z * z) * t + phi)
+
+    (_amp, zeta, _phi), _ = curve_fit(model, t, y, p0=(np.max(np.abs(y)), 0.2, 0.0), maxfev=20000)
+    return float(min(max(zeta, 0.0), 0.99))
+
+
+PATH_2D = [[0.0, 1.55, 1.60], [0.0, 1.35, 1.90], [0.0, 1.55, 1.60], [0.0, 1.30, 1.75]]
+
+
+def c1() -> Row:
+    """2D anti-swing (Paper C): swing reduction on a main + knuckle path, the closed-loop
+    damping of a kicked payload against Eq. 3.47, and what a too-high ka does."""
+    none, _, _ = simulate("no_anti_swing", PATH_2D, payload=62.5)
+    anti, _, _ = simulate("anti_swing_2d", PATH_2D, payload=62.5)
+    a0, _ = swing_rms(none)
+    a1, _ = swing_rms(anti)
+    hold = [[0.0, 1.30, 1.75]]
+    zeta, late = {}, {}
+    for ka in (5.0, 30.0, 60.0):
+        res, _, _ = simulate(
+            "anti_swing_2d",
+            hold,
+            payload=62.5,
+            impulse=(6.0, 0.0, 0.0),
+            hold_s=20.0,
+            overrides={"swing": {"ka": ka}},
+        )
+        alpha = np.array([t.alpha for t in res.truths])
+        k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
+        zeta[ka] = damping_from_decay(alpha[k0:], 0.01, 2.0)
+        late[ka] = float(np.sqrt(np.mean(alpha[-600:] ** 2)))  # the last 6 s: decayed, or not
+    design = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
+    ok = a1 <= 0.2 * a0 and abs(zeta[5.0] / design - 1) <= 0.2
+    high = ", ".join(f"ka {k:g}: rms after 14 s {v * 1e3:.1f} mrad" for k, v in late.items())
+    return Row(
+        "C1 2D anti-swing, ka 5 m/s, Lw 2 m",
+        "swing strongly reduced; unstable at high ka",
+        f"rms alpha {a0 * 1e3:.1f} -> {a1 * 1e3:.1f} mrad ({100 * (a1 / a0 - 1):+.0f} %); "
+        f"zeta {zeta[5.0]:.2f} vs Eq. 3.47 {design:.2f}; {high}",
+        ok,
+    )
+
+
+def c2() -> Row:
+    """3D anti-swing with slew pressure feedback (Paper E) on the 3-actuator demo path."""
+    pts = [[0.3, 1.60, 1.60], [0.8, 1.55, 1.95], [-0.2, 1.40, 1.80], [0.0, 1.30, 1.90]]
+    runs = {
+        n: simulate(n, pts, payload=62.5)[0]
+        for n in ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
+    }
+    sw = {n: swing_rms(r) for n, r in runs.items()}
+    (a0, b0), (a1, b1_), (a2, b2_) = (
+        sw["no_anti_swing"],
+        sw["anti_swing_3d"],
+        sw["anti_swing_3d_pf"],
+    )
+    err = {
+        n: {a: rms_after(r, a, 1.0) for a in ("slew", "main", "knuckle")} for n, r in runs.items()
+    }
+    ok = a2 <= 0.15 * a0 and b2_ <= 0.15 * b0
+    label = {"no_anti_swing": "none", "anti_swing_3d": "AS", "anti_swing_3d_pf": "AS+PF"}
+    cost = "; ".join(
+        f"{label[n]}: es {e['slew'] * 1e3:.2f} mrad "
+        f"em {e['main'] * 1e3:.2f} ek {e['knuckle'] * 1e3:.2f} mm"
+        for n, e in err.items()
+    )
+    return Row(
+        "C2 3D anti-swing + slew pressure fb",
+        "alpha 21.21 -> 2.52, beta 16.97 -> 1.47 mrad (-90 %)",
+        f"alpha {a0 * 1e3:.2f} -> {a1 * 1e3:.2f} (AS) -> {a2 * 1e3:.2f} (AS+PF), "
+        f"beta {b0 * 1e3:.2f} -> {b1_ * 1e3:.2f} -> {b2_ * 1e3:.2f} mrad; {cost}",
+        ok,
+    )
+
+
+SCENARIOS = {"B1": b1, "B2": b2, "C1": c1, "C2": c2}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,93 @@
+"""The anti-swing block (Eq. 3.23-3.26, 3.48): the cylinder velocities it asks for move the tip
+towards the payload at ka times the swing angle, through the crane's own kinematics."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from control_blocks.anti_swing import AntiSwingVelocity
+from control_blocks.validation import ParameterError
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    alpha=st.floats(-0.05, 0.05),
+    beta=st.floats(-0.05, 0.05),
+    slew=st.floats(-1.0, 1.0),
+    xm=st.floats(1.20, 1.60),
+    xk=st.floats(1.50, 1.95),
+)
+def test_tip_moves_towards_the_payload_at_ka_times_the_angle(crane, alpha, beta, slew, xm, xk):
+    g = crane.geometry
+    ka, xt, dt = 5.0, 2.0, 1e-7
+    th_m, th_k = g.main.theta(xm), g.knuckle.theta(xk)
+    if abs(np.linalg.det(g.jacobian_3d(slew, th_m, th_k, xt))) < 0.5:
+        return  # near the stretched-out singularity the rates are unbounded
+    b = AntiSwingVelocity(g, ka=ka, x_t=xt, max_rate=10.0, max_slew_rate=10.0, det_full=1e-6)
+    vs, vm, vk = b.step(alpha, beta, slew, xm, xk, 2.0)
+    p0 = g.forward_3d(slew, g.main.theta(xm), g.knuckle.theta(xk), xt)
+    p1 = g.forward_3d(slew + vs * dt, g.main.theta(xm + vm * dt), g.knuckle.theta(xk + vk * dt), xt)
+    v = [(b1 - a1) / dt for a1, b1 in zip(p0, p1, strict=True)]
+    c, s = math.cos(slew), math.sin(slew)
+    radial, tangential = c * v[0] + s * v[1], -s * v[0] + c * v[1]
+    assert radial == pytest.approx(ka * alpha, abs=1e-4)
+    assert tangential == pytest.approx(ka * beta, abs=1e-4)
+    assert v[2] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_planar_mode_keeps_the_slew_still_and_ignores_beta(crane):
+    b = AntiSwingVelocity(crane.geometry, ka=5.0, planar=True, x_t=2.0)
+    vs, vm, vk = b.step(0.02, 0.03, 0.0, 1.3, 1.75, 2.0)
+    assert vs == 0.0 and (vm, vk) != (0.0, 0.0)
+    assert b.step(0.0, 0.03, 0.0, 1.3, 1.75, 2.0) == [0.0, 0.0, 0.0]
+
+
+def test_gain_scheduled_on_the_wire_length(crane):
+    """ka = 2 zeta sqrt(Lw g) (Eq. 3.48): the closed-loop damping stays as designed."""
+    b = AntiSwingVelocity(crane.geometry, zeta=0.5)
+    for lw in (1.0, 2.0, 4.0):
+        ka = b.gain(lw)
+        assert ka == pytest.approx(2 * 0.5 * math.sqrt(lw * 9.81))
+        assert ka / (2 * math.sqrt(lw * 9.81)) == pytest.approx(0.5)  # Eq. 3.47
+
+
+def test_parameters_are_checked(crane):
+    with pytest.raises(ParameterError, match="exactly one of 'ka'"):
+        AntiSwingVelocity(crane.geometry)
+    with pytest.raises(ParameterError, match="'ka'"):
+        AntiSwingVelocity(crane.geometry, ka=-1.0)
+
+
+def _kicked_swing(ka):
+    from runtime.reproduce import simulate
+
+    res, _, _ = simulate(
+        "anti_swing_2d",
+        [[0.0, 1.30, 1.75]],
+        payload=62.5,
+        impulse=(6.0, 0.0, 0.0),
+        hold_s=20.0,
+        overrides={"swing": {"ka": ka}},
+    )
+    return np.array([t.alpha for t in res.truths])
+
+
+def test_closed_loop_damping_on_the_emulator_follows_eq_3_47():
+    """A kicked 62.5 kg payload on 2 m, the 2D anti-swing holding the crane: the fitted damping
+    ratio is within 20 % of ka / (2 sqrt(Lw g)) at ka = 5 m/s (measured 0.50 vs 0.56)."""
+    from runtime.reproduce import damping_from_decay
+
+    alpha = _kicked_swing(5.0)
+    k0 = int(np.argmax(np.abs(alpha[:150])))
+    zeta = damping_from_decay(alpha[k0:], 0.01, 2.0)
+    assert zeta == pytest.approx(5.0 / (2 * math.sqrt(2.0 * 9.81)), rel=0.2)
+    free = _kicked_swing(0.0)
+    assert np.sqrt(np.mean(alpha[-600:] ** 2)) < 0.05 * np.sqrt(np.mean(free[-600:] ** 2))
+
+
+def test_too_high_a_gain_leaves_the_payload_oscillating():
+    late = {ka: np.sqrt(np.mean(_kicked_swing(ka)[-600:] ** 2)) for ka in (5.0, 60.0)}
+    assert late[60.0] > 5 * late[5.0]
