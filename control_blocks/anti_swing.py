@@ -82,12 +82,16 @@ class AntiSwingVelocity:
         rs, rm, rk = g.joint_rates(
             x_slew, th_m, th_k, cs * vr - ss * vt, ss * vr + cs * vt, 0.0, self.x_t
         )  # 3.24
+        vs = 0.0 if self.planar else rs
+        vm = g.main.theta_dagger(x_main) * rm  # Eq. 3.25
+        vk = g.knuckle.theta_dagger(x_knuckle) * rk  # Eq. 3.26
+        # one scale for all three, so the tip still moves towards the payload when limited
+        scale = 1.0
+        for v, lim in ((vs, self.max_slew_rate), (vm, self.max_rate), (vk, self.max_rate)):
+            if abs(v) * scale > lim:
+                scale = lim / abs(v)
         out = self._out
-        out[0] = 0.0 if self.planar else _clip(rs, self.max_slew_rate)
-        out[1] = _clip(g.main.theta_dagger(x_main) * rm, self.max_rate)  # Eq. 3.25
-        out[2] = _clip(g.knuckle.theta_dagger(x_knuckle) * rk, self.max_rate)  # Eq. 3.26
+        out[0] = vs * scale
+        out[1] = vm * scale
+        out[2] = vk * scale
         return out
-
-
-def _clip(x: float, lim: float) -> float:
-    return lim if x > lim else (-lim if x < -lim else x)

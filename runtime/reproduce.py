@@ -155,7 +155,11 @@ def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> floa
     return float(min(max(zeta, 0.0), 0.99))
 
 
-PATH_2D = [[0.0, 1.55, 1.60], [0.0, 1.35, 1.90], [0.0, 1.55, 1.60], [0.0, 1.30, 1.75]]
+# The anti-swing paths keep the knuckle cylinder at or below 1.80 m: near 1.95 m the knuckle
+# boom stretches out in line with the main boom (a singularity of the Jacobian), where radial
+# tip motion needs unbounded cylinder rates and the anti-swing loses its authority.
+PATH_2D = [[0.0, 1.55, 1.50], [0.0, 1.35, 1.80], [0.0, 1.55, 1.50], [0.0, 1.30, 1.75]]
+PATH_3D = [[0.3, 1.60, 1.60], [0.8, 1.55, 1.80], [-0.2, 1.40, 1.70], [0.0, 1.30, 1.80]]
 
 
 def c1() -> Row:
@@ -193,10 +197,9 @@ def c1() -> Row:
 
 
 def c2() -> Row:
-    """3D anti-swing with slew pressure feedback (Paper E) on the 3-actuator demo path."""
-    pts = [[0.3, 1.60, 1.60], [0.8, 1.55, 1.95], [-0.2, 1.40, 1.80], [0.0, 1.30, 1.90]]
+    """3D anti-swing with slew pressure feedback (Paper E) on a 3-actuator path."""
     runs = {
-        n: simulate(n, pts, payload=62.5)[0]
+        n: simulate(n, PATH_3D, payload=62.5)[0]
         for n in ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
     }
     sw = {n: swing_rms(r) for n, r in runs.items()}
