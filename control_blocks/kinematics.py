@@ -199,7 +199,11 @@ class CraneGeometry:
         vz: float,
         x_t: float = 0.0,
     ) -> tuple[float, float, float]:
-        """J^-1 (vx, vy, vz): Eq. 2.89-2.100 in scalar form (no arrays, for the 10 ms loop)."""
+        """J^-1 (vx, vy, vz): Eq. 2.89-2.100 in scalar form (no arrays, for the 10 ms loop).
+
+        The seed's Eq. 2.98-2.99 print c(theta_m + theta_m); it is c(theta_m + theta_k), as the
+        derivation and the finite-difference test show.
+        """
         l2x, l2z, l3z = self.l3, self.l4, self.l6
         l3x = self.l5 + x_t
         cs, ss = math.cos(th_s), math.sin(th_s)
@@ -219,29 +223,7 @@ class CraneGeometry:
     def inverse_jacobian_3d(
         self, th_s: float, th_m: float, th_k: float, x_t: float = 0.0
     ) -> np.ndarray:
-        """J^-1 in closed form, Eq. 2.88-2.100.
-
-        The seed's Eq. 2.98-2.99 print c(theta_m + theta_m); it is c(theta_m + theta_k), as the
-        derivation and the finite-difference test show.
-        """
-        l2x, l2z, l3z = self.l3, self.l4, self.l6
-        l3x = self.l5 + x_t
-        cs, ss = math.cos(th_s), math.sin(th_s)
-        cm, sm = math.cos(th_m), math.sin(th_m)
-        ck, sk = math.cos(th_k), math.sin(th_k)
-        cmk, smk = math.cos(th_m + th_k), math.sin(th_m + th_k)
-        radial = -self.l1 + l2x * cm - l2z * sm + l3x * cmk + l3z * smk
-        den = -l2x * l3x * sk + l2x * l3z * ck + l2z * l3x * ck + l2z * l3z * sk
-        tip_arm = l3x * cmk + l3z * smk
-        boom = l2x * cm - l2z * sm + l3x * cmk + l3z * smk
-        return np.array(
-            [
-                [-ss / radial, cs / radial, 0.0],  # 2.92-2.94
-                [-cs * tip_arm / den, -ss * tip_arm / den, (-l3x * smk + l3z * cmk) / den],
-                [
-                    cs * boom / den,
-                    ss * boom / den,
-                    (l2x * sm + l2z * cm + l3x * smk - l3z * cmk) / den,
-                ],
-            ]
-        )
+        """J^-1 in closed form, Eq. 2.88-2.100 (the columns are ``joint_rates`` of unit
+        tip velocities)."""
+        units = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        return np.array([self.joint_rates(th_s, th_m, th_k, *u, x_t) for u in units]).T

@@ -111,10 +111,11 @@ def test_jacobian_against_finite_differences_and_its_inverse(crane, data):
 
 @settings(max_examples=100, deadline=None)
 @given(data=st.data())
-def test_scalar_joint_rates_equal_the_inverse_jacobian(crane, data):
+def test_scalar_joint_rates_solve_the_jacobian(crane, data):
     g = crane.geometry
     q = data.draw(joint_strategy(crane))
     v = np.array(data.draw(st.tuples(*[st.floats(-1, 1)] * 3)))
-    if abs(np.linalg.det(g.jacobian_3d(*q))) < 1e-3:
+    jac = g.jacobian_3d(*q)
+    if abs(np.linalg.det(jac)) < 1e-3:
         return
-    assert np.allclose(g.joint_rates(*q[:3], *v, q[3]), g.inverse_jacobian_3d(*q) @ v, atol=1e-9)
+    assert np.allclose(g.joint_rates(*q[:3], *v, q[3]), np.linalg.solve(jac, v), atol=1e-8)
