@@ -52,6 +52,11 @@ class HalIO:
             self.on_fault(problem)
         return self._values
 
+    @property
+    def values(self) -> list[float]:
+        """The chain inputs of the last read (the last usable value of each)."""
+        return self._values
+
     def write_outputs(self, outputs: Sequence[float]) -> None:
         self.hal.write(dict(zip(self._valves, outputs, strict=True)))
 

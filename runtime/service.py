@@ -246,9 +246,19 @@ class RuntimeService:
                 msg[name.removeprefix("path.")] = float(row[b + i])
         self.server.publish(msg)
 
+    def start_path(self, spec):
+        """Submit a path, its left-out values filled from where the crane is now."""
+        self.io.read_inputs()
+        return self.loop.submit(
+            "path_start",
+            points=spec.resolve(self.measured_positions()),
+            speeds=spec.speeds,
+            name=spec.name,
+        )
+
     # ---- status for operators ----
     def measured_positions(self) -> list[float]:
-        vals = self.io._values
+        vals = self.io.values
         return [vals[self.cfg.inputs.index(f"x_{a}")] for a in self.axes]
 
     def path_names(self) -> list[str]:
@@ -358,13 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"crane run: {exc}", file=sys.stderr)
             svc.close()
             return 1
-        svc.io.read_inputs()
-        reply = svc.loop.submit(
-            "path_start",
-            points=spec.resolve(svc.measured_positions()),
-            speeds=spec.speeds,
-            name=spec.name,
-        )
+        reply = svc.start_path(spec)
     settle = [math.ceil(args.settle / cfg.ts)]
     stop = [False]
 

@@ -61,13 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, HalError, ValueError) as exc:
         print(f"crane sim: {exc}", file=sys.stderr)
         return 1
-    svc.io.read_inputs()
-    reply = svc.loop.submit(
-        "path_start",
-        points=spec.resolve(svc.measured_positions()),
-        speeds=spec.speeds,
-        name=spec.name,
-    )
+    reply = svc.start_path(spec)
     settle = [math.ceil(args.settle / cfg.ts)]
     show = not args.no_progress and sys.stderr.isatty()
     t0 = time.perf_counter()
