@@ -79,7 +79,8 @@ class Telemetry:
         self.written += len(block)
         self._tail = head
         if self._publish is not None:
-            self._publish(block[-1])
+            for row in block:  # the live state at the tick rate: every row, not just the last
+                self._publish(row)
 
     def _run(self) -> None:
         while not self._stop.is_set():
