@@ -288,3 +288,12 @@ def load_crane(path: str | Path = DEFAULT_CRANE) -> CraneConfig:
         actuators=actuators,
         u_threshold=pg.number("u_threshold", 0.8, lo=0.0, hi=1.0, lo_open=True),
     )
+
+
+def crane_of(root: Section, base: Path, default: Any = ...) -> CraneConfig:
+    """The crane file a config names under ``crane:``: next to the config, or in config/."""
+    ref = root.string("crane", default)
+    for candidate in (base.parent / ref, CONFIG_DIR / ref):
+        if candidate.exists():
+            return load_crane(candidate)
+    raise root.error("crane", f"crane file {ref!r} not found next to the config or in {CONFIG_DIR}")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from config import CONFIG_DIR, ConfigError, CraneConfig, Section, load_crane, load_yaml
+from config import CONFIG_DIR, ConfigError, CraneConfig, Section, crane_of, load_yaml
 from plant_emulator import layout as L
 
 DEFAULT_EMULATOR = CONFIG_DIR / "emulator_hmf2020k4.yaml"
@@ -131,13 +131,7 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
             "sensors",
         )
     )
-    crane_ref = root.string("crane")
-    crane_path = path.parent / crane_ref
-    if not crane_path.exists():
-        crane_path = CONFIG_DIR / crane_ref
-    if not crane_path.exists():
-        raise root.error("crane", f"crane file {crane_ref!r} not found")
-    crane = load_crane(crane_path)
+    crane = crane_of(root, path)
     g = crane.geometry
 
     num = root.section("numerics")

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from config import CONFIG_DIR, ConfigError, CraneConfig, Section, load_crane, load_yaml
+from config import ConfigError, CraneConfig, Section, crane_of, load_yaml
 from runtime.block_types import BuildContext, build_block
 from runtime.rt import RtSettings
 from runtime.scheduler import OverrunPolicy
@@ -104,15 +104,7 @@ def load_controller(path: str | Path) -> ControllerConfig:
             "blocks",
         )
     )
-    crane_ref = root.string("crane", "crane_hmf2020k4.yaml")
-    crane_path = (
-        (path.parent / crane_ref) if (path.parent / crane_ref).exists() else CONFIG_DIR / crane_ref
-    )
-    if not crane_path.exists():
-        raise root.error(
-            "crane", f"crane file {crane_ref!r} not found next to the config or in {CONFIG_DIR}"
-        )
-    crane = load_crane(crane_path)
+    crane = crane_of(root, path, "crane_hmf2020k4.yaml")
     period_ms = root.number("period_ms", 10.0, lo=0.1, hi=1000.0)
     sched = root.section("scheduler") if root.has("scheduler") else Section({}, file, "scheduler")
     sched.reject_unknown(("overrun_policy", "max_consecutive_overruns", "warmup_ticks"))
