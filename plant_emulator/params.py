@@ -7,13 +7,12 @@ are computed here, once.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from config import CONFIG_DIR, ConfigError, CraneConfig, Section, crane_of, load_yaml
+from config import CONFIG_DIR, CraneConfig, Section, crane_of, load_yaml
 from plant_emulator import layout as L
 
 DEFAULT_EMULATOR = CONFIG_DIR / "emulator_hmf2020k4.yaml"
@@ -65,7 +64,6 @@ class EmulatorParams:
     flex_damping_ratio: float
     stop_omega_h: float
     stop_damping_ratio: float
-    overrides: dict = field(default_factory=dict)
 
     @property
     def substeps(self) -> int:
@@ -274,9 +272,3 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
         stop_omega_h=stops.number("omega_h", lo=0.0, hi=0.5, lo_open=True),
         stop_damping_ratio=stops.number("damping_ratio", lo=0.0, hi=2.0),
     )
-
-
-def check_finite(params: EmulatorParams) -> None:
-    for k, val in params.values.items():
-        if not math.isfinite(val):
-            raise ConfigError(params.file, k, f"not a finite number: {val}")

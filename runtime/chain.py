@@ -267,9 +267,6 @@ class Chain:
     def block(self, name: str) -> Any:
         return self.by_name[name].block
 
-    def blocks_of_type(self, type_name: str) -> list[Any]:
-        return [n.block for n in self.nodes if n.type == type_name]
-
     def save_states(self) -> list[str]:
         """Save every block that keeps learned state (``state_file`` set); returns the files."""
         saved = []

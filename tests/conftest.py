@@ -1,3 +1,5 @@
+import socket
+
 import pytest
 
 from config import CONFIG_DIR, load_crane
@@ -16,3 +18,10 @@ def geometry(crane):
 @pytest.fixture
 def path_cfg_file():
     return CONFIG_DIR / "controllers" / "path_p_ff.yaml"
+
+
+def free_port() -> int:
+    """A free TCP port on loopback, for a Zenoh endpoint of a test."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

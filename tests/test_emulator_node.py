@@ -1,24 +1,18 @@
 """The emulator's Zenoh node, in its own process, on loopback only."""
 
 import json
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
+from conftest import free_port
 
 from config.bus import zenoh_config
 from plant_emulator.model import CraneEmulator
 from plant_emulator.node import sample_to_json, truth_to_json
 
 zenoh = pytest.importorskip("zenoh")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

@@ -2,22 +2,16 @@
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
+from conftest import free_port
 
 from config.bus import zenoh_config
 
 zenoh = pytest.importorskip("zenoh")
-
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def crane(*args, timeout=60):
