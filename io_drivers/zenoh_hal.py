@@ -65,6 +65,16 @@ class ZenohHal:
         self._disabled = False
         if lockstep:
             self._step([0.0] * len(VALVES))
+        else:  # start with a sample, not blind: wait for the first one
+            while self._latest is None:
+                sample = self._sub.try_recv()
+                if sample is not None:
+                    self._take(json.loads(sample.payload.to_bytes()))
+                elif time.monotonic() > deadline:
+                    self.session.close()
+                    raise HalError(f"the emulator node on {self._base} publishes no sensor samples")
+                else:
+                    time.sleep(0.005)
 
     def _step(self, cmds: list[float]) -> None:
         replies = list(

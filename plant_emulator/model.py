@@ -210,6 +210,10 @@ class CraneEmulator:
         self._gust_ticks = 0
         self._gust = (0.0, 0.0, 0.0)
         self.reset(payload_mass=min(max(p.payload_mass, payload_range[0]), payload_range[1]))
+        # compile the per-tick kernel now (on a copy of the state), so the first step() is a
+        # normal tick and a node announces itself only once it can keep its 10 ms period
+        K.advance(self.y.copy(), self.P, self.U.copy(), 1, self.h, *_Work().args())
+        self.sensors.warm_up()
 
     # ---- set-up -------------------------------------------------------------------------------
     def _mass_matrix(self, y: np.ndarray) -> np.ndarray:

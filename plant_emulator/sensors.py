@@ -72,6 +72,11 @@ class SensorModel:
         self.dropped: set[str] = set()
         self._last = np.full(len(CHANNELS), math.nan)
 
+    def warm_up(self) -> None:
+        """Compile the measurement kernel on dummy data (the generator is not touched)."""
+        n = len(CHANNELS)
+        _measure(np.zeros(n), self._sigma, self._step, np.zeros(n + 2), np.zeros(2), 0.0, 1.0)
+
     def freeze(self, channel: str) -> None:
         self._check(channel)
         self.frozen[channel] = float(self._last[CHANNELS.index(channel)])
