@@ -13,6 +13,10 @@ class BackwardEulerIntegrator:
     The backward-Euler discretisation the seed uses for its adaptive laws (Paper B sec. 5,
     "discretised using backward Euler"). Anti-windup by clamping the state itself at the limits,
     and by ``hold`` (freeze the state, for example while the valve output saturates).
+
+    With ``leak_tc`` = tau given, the integrator leaks back to zero: backward Euler of
+    dy/dt = u - y / tau, y_k = (y_{k-1} + Ts u_k) / (1 + Ts / tau); an integrator for
+    frequencies well above 1/tau, a gain tau below.
     """
 
     inputs = ("u",)
@@ -24,8 +28,12 @@ class BackwardEulerIntegrator:
         initial: float = 0.0,
         lower: float = -math.inf,
         upper: float = math.inf,
+        leak_tc: float | None = None,
     ) -> None:
         self.ts = check_sample_time(ts)
+        self.leak = (
+            1.0 if leak_tc is None else 1.0 / (1.0 + self.ts / check_positive("leak_tc", leak_tc))
+        )
         if not lower < upper:
             raise ParameterError(f"parameter 'lower' ({lower}) must be below 'upper' ({upper})")
         if not lower <= initial <= upper:
@@ -43,7 +51,7 @@ class BackwardEulerIntegrator:
 
     def step(self, u: float) -> float:
         if not self.hold:
-            y = self.y + self.ts * u
+            y = (self.y + self.ts * u) * self.leak
             if y > self.upper:
                 y = self.upper
             elif y < self.lower:

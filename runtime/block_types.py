@@ -139,6 +139,7 @@ BLOCK_TYPES: dict[str, Builder] = {
         p.number("initial", 0.0),
         p.number("lower") if p.has("lower") else float("-inf"),
         p.number("upper") if p.has("upper") else float("inf"),
+        p.number("leak_tc") if p.has("leak_tc") else None,
     ),
     "differentiator": lambda p, axis, ctx: BackwardDifference(
         ctx.ts, p.number("wf", None) if p.has("wf") else None

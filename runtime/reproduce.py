@@ -2,7 +2,8 @@
 
 Each scenario runs the real chain against the same emulator every other test uses (lockstep,
 in process), prints the seed's figure, ours, and pass or fail against the "reproduced" column
-of TARGETS.md, and writes its run folders under runs/reproduce/ (telemetry for `crane plot`).
+of TARGETS.md, and writes the table (results.json) and one plot per scenario (PNG) under
+runs/reproduce/.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import dataclasses
 import json
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,7 @@ from plant_emulator.sim_plant import EmulatorPlant
 from runtime.chain import load_controller
 from runtime.sim import SimResult
 
+OUT = Path("runs/reproduce")
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.75, "telescope": 2.0}
 
 
@@ -93,6 +96,9 @@ def b1(cycles: int = 22) -> Row:
     mit, chain, _ = simulate("adaptive_mit", pts)
     f, m = rms_after(fixed, "knuckle", 0.2), rms_after(mit, "knuckle", 0.2)
     z = chain.block("aff_knuckle").gains()
+    _plot_errors(
+        "B1_error", "B1: knuckle position error, ideal model", {"fixed": fixed, "MIT": mit}
+    )
     return Row(
         "B1 adaptive FF (MIT), ideal model",
         "1.6 mm vs 2.1 mm fixed (-23 %)",
@@ -120,6 +126,11 @@ def b2(cycles: int = 22) -> Row:
     ]
     area_ratio = model.kff_in / model.kff_out  # the controller model's A_b / A_a
     ratio = z["z_in"] / z["z_out"]
+    _plot_errors(
+        "B2_error",
+        "B2: knuckle position error, model off by 20 %",
+        {"fixed": fixed, "MIT": mit, "sign-sign": ss},
+    )
     ok = m <= 0.3 * f and abs(ratio / area_ratio - 1) > 0.05
     return Row(
         "B2 adaptive FF, model off by 20 %",
@@ -131,16 +142,48 @@ def b2(cycles: int = 22) -> Row:
     )
 
 
+def swing_angles(res) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([t.alpha for t in res.truths]), np.array([t.beta for t in res.truths])
+
+
 def swing_rms(res) -> tuple[float, float]:
-    a = np.array([t.alpha for t in res.truths])
-    b = np.array([t.beta for t in res.truths])
+    a, b = swing_angles(res)
     return float(np.sqrt(np.mean(a**2))), float(np.sqrt(np.mean(b**2)))
+
+
+def forced_swing_floor(
+    res, zeta: float, wire_length: float, ts: float = 0.01
+) -> tuple[float, float]:
+    """RMS (alpha, beta) of a linear pendulum with damping ratio ``zeta`` hanging from the tip
+    as it moved in ``res``. Tip velocity feedback (Eq. 3.28-3.29) adds damping but leaves the
+    forced angle -a_tip/g of an accelerating tip, so this is what an anti-swing of that
+    damping can at best reach on the run's tip motion: the floor under the "-80 %" rows.
+    """
+    tip = np.array([t.tip for t in res.truths])
+    acc = np.gradient(np.gradient(tip[:, :2], ts, axis=0), ts, axis=0)
+    wn = math.sqrt(9.81 / wire_length)
+    theta, rate = np.zeros(2), np.zeros(2)
+    out = np.empty((len(acc), 2))
+    for k, a in enumerate(acc):  # semi-implicit Euler; alpha swings with world x, beta with y
+        rate += ts * (-2 * zeta * wn * rate - wn * wn * theta - a / wire_length)
+        theta += ts * rate
+        out[k] = theta
+    rms = np.sqrt(np.mean(out**2, axis=0))
+    return float(rms[0]), float(rms[1])
+
+
+def band_rms(x: np.ndarray, lo_hz: float, hi_hz: float, ts: float = 0.01) -> float:
+    """RMS of ``x`` in the band lo..hi Hz (zero-phase 4th-order Butterworth)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(4, [lo_hz, hi_hz], btype="band", fs=1.0 / ts, output="sos")
+    return float(np.sqrt(np.mean(sosfiltfilt(sos, x) ** 2)))
 
 
 def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> float:
     """Damping ratio of a released swing: least-squares fit of a damped sinusoid
     A exp(-zeta wn t) sin(wn sqrt(1 - zeta^2) t + phi) over the first two pendulum periods."""
-    from scipy.optimize import curve_fit
+    from scipy.optimize import OptimizeWarning, curve_fit
 
     wn = math.sqrt(9.81 / wire_length)
     n = round(2 * 2 * math.pi / wn / ts)
@@ -151,7 +194,11 @@ def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> floa
         z = min(max(zeta, 0.0), 0.99)
         return amp * np.exp(-z * wn * t) * np.sin(wn * math.sqrt(1 - z * z) * t + phi)
 
-    (_amp, zeta, _phi), _ = curve_fit(model, t, y, p0=(np.max(np.abs(y)), 0.2, 0.0), maxfev=20000)
+    with warnings.catch_warnings():  # a point estimate: its covariance is not used
+        warnings.simplefilter("ignore", OptimizeWarning)
+        (_amp, zeta, _phi), _ = curve_fit(
+            model, t, y, p0=(np.max(np.abs(y)), 0.2, 0.0), maxfev=20000
+        )
     return float(min(max(zeta, 0.0), 0.99))
 
 
@@ -159,7 +206,58 @@ def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> floa
 # boom stretches out in line with the main boom (a singularity of the Jacobian), where radial
 # tip motion needs unbounded cylinder rates and the anti-swing loses its authority.
 PATH_2D = [[0.0, 1.55, 1.50], [0.0, 1.35, 1.80], [0.0, 1.55, 1.50], [0.0, 1.30, 1.75]]
-PATH_3D = [[0.3, 1.60, 1.60], [0.8, 1.55, 1.80], [-0.2, 1.40, 1.70], [0.0, 1.30, 1.80]]
+# Like the seed's Paper E Fig. 14 (a 200 s path of long constant-velocity segments): the slew
+# and the booms move in turn, about 105 s here.
+PATH_3D = [
+    [1.5, 1.30, 1.75],
+    [1.5, 1.60, 1.55],
+    [-1.0, 1.60, 1.55],
+    [-1.0, 1.35, 1.80],
+    [0.0, 1.30, 1.75],
+]
+ZETA_DESIGN = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
+BETA_BAND_HZ = (
+    1.0,
+    5.0,
+)  # the slew drive's oscillation (2.4 Hz here), well above the 0.35 Hz swing
+
+
+def _plot(name: str, title: str, series: dict[str, tuple[np.ndarray, str]], ylabel: str) -> str:
+    """One figure of time series (label -> (values, axis title)), written to runs/reproduce."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = sorted({panel for _, panel in series.values()})
+    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 3 * len(panels)), squeeze=False)
+    for label, (y, panel) in series.items():
+        ax = axes[panels.index(panel), 0]
+        ax.plot(np.arange(len(y)) * 0.01, y, label=label, lw=0.8)
+        ax.set_title(panel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"{name}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+def _plot_errors(name: str, title: str, runs: dict[str, SimResult]) -> str:
+    return _plot(
+        name,
+        title,
+        {
+            label: ((r["path.x_ref_knuckle"] - r["x_knuckle"]) * 1e3, "knuckle e = x_ref - x")
+            for label, r in runs.items()
+        },
+        "mm",
+    )
 
 
 def c1() -> Row:
@@ -169,6 +267,7 @@ def c1() -> Row:
     anti, _, _ = simulate("anti_swing_2d", PATH_2D, payload=62.5)
     a0, _ = swing_rms(none)
     a1, _ = swing_rms(anti)
+    floor, _ = forced_swing_floor(none, ZETA_DESIGN, 2.0)
     hold = [[0.0, 1.30, 1.75]]
     zeta, late = {}, {}
     for ka in (5.0, 30.0, 60.0):
@@ -184,45 +283,63 @@ def c1() -> Row:
         k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
         zeta[ka] = damping_from_decay(alpha[k0:], 0.01, 2.0)
         late[ka] = float(np.sqrt(np.mean(alpha[-600:] ** 2)))  # the last 6 s: decayed, or not
-    design = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
-    ok = a1 <= 0.2 * a0 and abs(zeta[5.0] / design - 1) <= 0.2
+    ok = a1 <= 0.2 * a0 and abs(zeta[5.0] / ZETA_DESIGN - 1) <= 0.2
     high = ", ".join(f"ka {k:g}: rms after 14 s {v * 1e3:.1f} mrad" for k, v in late.items())
+    _plot(
+        "C1_alpha",
+        "C1: payload angle alpha on the 2D path",
+        {
+            "no anti-swing": (swing_angles(none)[0] * 1e3, "alpha"),
+            "anti-swing ka 5": (swing_angles(anti)[0] * 1e3, "alpha"),
+        },
+        "mrad",
+    )
     return Row(
         "C1 2D anti-swing, ka 5 m/s, Lw 2 m",
         "swing strongly reduced; unstable at high ka",
-        f"rms alpha {a0 * 1e3:.1f} -> {a1 * 1e3:.1f} mrad ({100 * (a1 / a0 - 1):+.0f} %); "
-        f"zeta {zeta[5.0]:.2f} vs Eq. 3.47 {design:.2f}; {high}",
+        f"rms alpha {a0 * 1e3:.1f} -> {a1 * 1e3:.1f} mrad ({100 * (a1 / a0 - 1):+.0f} %; "
+        f"forced-swing floor {floor * 1e3:.1f}, {100 * (floor / a0 - 1):+.0f} %); "
+        f"zeta {zeta[5.0]:.2f} vs Eq. 3.47 {ZETA_DESIGN:.2f}; {high}",
         ok,
     )
 
 
 def c2() -> Row:
     """3D anti-swing with slew pressure feedback (Paper E) on a 3-actuator path."""
-    runs = {
-        n: simulate(n, PATH_3D, payload=62.5)[0]
-        for n in ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
-    }
+    names = ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
+    runs = {n: simulate(n, PATH_3D, payload=62.5)[0] for n in names}
     sw = {n: swing_rms(r) for n, r in runs.items()}
-    (a0, b0), (a1, b1_), (a2, b2_) = (
-        sw["no_anti_swing"],
-        sw["anti_swing_3d"],
-        sw["anti_swing_3d_pf"],
-    )
+    (a0, b0), (a1, b1_), (a2, b2_) = (sw[n] for n in names)
+    fa, fb = forced_swing_floor(runs["no_anti_swing"], ZETA_DESIGN, 2.0)
+    # the slew-induced oscillation of beta: its content in the band of the slew drive
+    osc = {n: band_rms(swing_angles(r)[1], *BETA_BAND_HZ) for n, r in runs.items()}
     err = {
         n: {a: rms_after(r, a, 1.0) for a in ("slew", "main", "knuckle")} for n, r in runs.items()
     }
-    ok = a2 <= 0.15 * a0 and b2_ <= 0.15 * b0
+    pf_removes = osc["anti_swing_3d_pf"] <= 0.5 * osc["anti_swing_3d"]
+    ok = a2 <= 0.15 * a0 and b2_ <= 0.15 * b0 and pf_removes
     label = {"no_anti_swing": "none", "anti_swing_3d": "AS", "anti_swing_3d_pf": "AS+PF"}
     cost = "; ".join(
         f"{label[n]}: es {e['slew'] * 1e3:.2f} mrad "
         f"em {e['main'] * 1e3:.2f} ek {e['knuckle'] * 1e3:.2f} mm"
         for n, e in err.items()
     )
+    series = {}
+    for n, r in runs.items():
+        a, b = swing_angles(r)
+        series[f"{label[n]} alpha"] = (a * 1e3, "alpha")
+        series[f"{label[n]} beta"] = (b * 1e3, "beta")
+    _plot("C2_swing", "C2: swing angles, none / AS / AS+PF", series, "mrad")
     return Row(
         "C2 3D anti-swing + slew pressure fb",
         "alpha 21.21 -> 2.52, beta 16.97 -> 1.47 mrad (-90 %)",
-        f"alpha {a0 * 1e3:.2f} -> {a1 * 1e3:.2f} (AS) -> {a2 * 1e3:.2f} (AS+PF), "
-        f"beta {b0 * 1e3:.2f} -> {b1_ * 1e3:.2f} -> {b2_ * 1e3:.2f} mrad; {cost}",
+        f"alpha {a0 * 1e3:.2f} -> {a1 * 1e3:.2f} (AS) -> {a2 * 1e3:.2f} (AS+PF) "
+        f"({100 * (a2 / a0 - 1):+.0f} %), "
+        f"beta {b0 * 1e3:.2f} -> {b1_ * 1e3:.2f} -> {b2_ * 1e3:.2f} mrad "
+        f"({100 * (b2_ / b0 - 1):+.0f} %); forced-swing floor alpha {fa * 1e3:.2f}, "
+        f"beta {fb * 1e3:.2f}; beta {BETA_BAND_HZ[0]:g}-{BETA_BAND_HZ[1]:g} Hz "
+        f"{osc['anti_swing_3d'] * 1e3:.2f} (AS) -> {osc['anti_swing_3d_pf'] * 1e3:.2f} mrad "
+        f"(AS+PF); {cost}",
         ok,
     )
 
@@ -250,8 +367,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'scenario':<36} {'the seed':<48} {'ours':<70} result")
         for r in rows:
             print(f"{r.scenario:<36} {r.seed:<48} {r.ours:<70} {'PASS' if r.passed else 'FAIL'}")
-    Path("runs/reproduce").mkdir(parents=True, exist_ok=True)
-    Path("runs/reproduce/results.json").write_text(
-        json.dumps([dataclasses.asdict(r) for r in rows], indent=2)
-    )
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "results.json").write_text(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
     return 0 if all(r.passed for r in rows) else 1

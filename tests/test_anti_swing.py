@@ -91,3 +91,33 @@ def test_closed_loop_damping_on_the_emulator_follows_eq_3_47():
 def test_too_high_a_gain_leaves_the_payload_oscillating():
     late = {ka: np.sqrt(np.mean(_kicked_swing(ka)[-600:] ** 2)) for ka in (5.0, 60.0)}
     assert late[60.0] > 5 * late[5.0]
+
+
+def test_forced_swing_floor_is_the_quasi_static_angle_of_an_accelerating_tip():
+    """A tip accelerating at a constant 0.2 m/s^2 along x for 20 s: the damped pendulum settles
+    at -a/g, so the floor's alpha RMS approaches a/g and its beta stays zero."""
+    from types import SimpleNamespace
+
+    from runtime.reproduce import forced_swing_floor
+
+    t = np.arange(2000) * 0.01
+    run = SimpleNamespace(truths=[SimpleNamespace(tip=(0.1 * s * s, 0.0, 3.0)) for s in t])
+    fa, fb = forced_swing_floor(run, zeta=0.7, wire_length=2.0)
+    assert fa == pytest.approx(0.2 / 9.81, rel=0.05)
+    assert fb == 0.0
+
+
+def test_3d_anti_swing_and_pressure_feedback_on_the_reproduction_path():
+    """C2 effects that hold on the emulator (figures: make reproduce C2): the 3D anti-swing
+    cuts alpha and beta RMS by more than half, and the slew pressure feedback removes the
+    slew-drive oscillation the anti-swing excites in beta (1-5 Hz content halved at least)."""
+    from runtime.reproduce import BETA_BAND_HZ, PATH_3D, band_rms, simulate, swing_angles
+
+    runs = {
+        n: simulate(n, PATH_3D, payload=62.5)[0]
+        for n in ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
+    }
+    rms = {n: np.sqrt(np.mean(np.square(swing_angles(r)), axis=1)) for n, r in runs.items()}
+    assert np.all(rms["anti_swing_3d_pf"] < 0.5 * rms["no_anti_swing"])
+    osc = {n: band_rms(swing_angles(r)[1], *BETA_BAND_HZ) for n, r in runs.items()}
+    assert osc["anti_swing_3d_pf"] < 0.5 * osc["anti_swing_3d"]

@@ -61,3 +61,19 @@ def test_differentiator_low_pass_converges_to_the_slope_and_smooths_noise():
     s = np.array([smooth.step(v) for v in x])[500:]
     assert np.mean(s) == pytest.approx(0.05, abs=1e-3)
     assert np.std(s) < 0.3 * np.std(r)
+
+
+def test_leaky_integrator_settles_at_tau_times_the_input_and_leaks_back():
+    """dy/dt = u - y/tau: a step of u settles at u tau with the time constant tau, and the state
+    decays back to zero when u goes to zero (the anti-swing position offset, 3D configs)."""
+    tau = 3.0
+    integ = BackwardEulerIntegrator(TS, leak_tc=tau)
+    ys = np.array([integ.step(0.01) for _ in range(3000)])  # 30 s = 10 tau
+    assert ys[-1] == pytest.approx(0.01 * tau, rel=1e-4)
+    k63 = int(np.argmax(ys >= (1 - np.exp(-1)) * 0.01 * tau))  # one time constant
+    assert k63 * TS == pytest.approx(tau, rel=0.01)
+    for _ in range(300):  # one tau of zero input: back to 1/e
+        y = integ.step(0.0)
+    assert y == pytest.approx(0.01 * tau * np.exp(-1), rel=0.01)
+    with pytest.raises(ParameterError, match="'leak_tc'"):
+        BackwardEulerIntegrator(TS, leak_tc=0.0)

@@ -29,7 +29,10 @@ blocks:
   - for_each: [slew, main, knuckle]
     name: as_pos_<axis>
     type: integrator
-    params: {lower: -0.03, upper: 0.03}  # the anti-swing may move each actuator 3 cm (rad) off the path
+    # the anti-swing may move each actuator 3 cm (rad) off the path; the offset leaks back with
+    # tau 3 s (> the 2.84 s swing period, so the damping stays): on the 3D reproduction path it
+    # halves the position-error cost at the same swing (README, "make reproduce")
+    params: {lower: -0.03, upper: 0.03, leak_tc: 3.0}
     connect: {u: swing.v_<axis>}
   - for_each: [slew, main, knuckle]
     name: xr_<axis>
