@@ -216,10 +216,8 @@ PATH_3D = [
     [0.0, 1.30, 1.75],
 ]
 ZETA_DESIGN = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
-BETA_BAND_HZ = (
-    1.0,
-    5.0,
-)  # the slew drive's oscillation (2.4 Hz here), well above the 0.35 Hz swing
+# the band of the slew drive's oscillation (2.4 Hz here), well above the 0.35 Hz swing
+BETA_BAND_HZ = (1.0, 5.0)
 
 
 def _plot(name: str, title: str, series: dict[str, tuple[np.ndarray, str]], ylabel: str) -> str:
@@ -279,7 +277,7 @@ def c1() -> Row:
             hold_s=20.0,
             overrides={"swing": {"ka": ka}},
         )
-        alpha = np.array([t.alpha for t in res.truths])
+        alpha = swing_angles(res)[0]
         k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
         zeta[ka] = damping_from_decay(alpha[k0:], 0.01, 2.0)
         late[ka] = float(np.sqrt(np.mean(alpha[-600:] ** 2)))  # the last 6 s: decayed, or not

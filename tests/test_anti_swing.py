@@ -62,7 +62,7 @@ def test_parameters_are_checked(crane):
 
 
 def _kicked_swing(ka):
-    from runtime.reproduce import simulate
+    from runtime.reproduce import simulate, swing_angles
 
     res, _, _ = simulate(
         "anti_swing_2d",
@@ -72,7 +72,7 @@ def _kicked_swing(ka):
         hold_s=20.0,
         overrides={"swing": {"ka": ka}},
     )
-    return np.array([t.alpha for t in res.truths])
+    return swing_angles(res)[0]
 
 
 def test_closed_loop_damping_on_the_emulator_follows_eq_3_47():
