@@ -3,7 +3,8 @@
 Each scenario runs the real chain against the same emulator every other test uses (lockstep,
 in process), prints the seed's figure, ours, and pass or fail against the "reproduced" column
 of TARGETS.md, and writes the table (results.json) and one plot per scenario (PNG) under
-runs/reproduce/.
+runs/reproduce/. ``--survey N`` instead runs the anti-swing controllers on N seeded random
+paths, to show how much of a swing reduction is the path's and how much the controller's.
 """
 
 from __future__ import annotations
@@ -90,22 +91,38 @@ def rms_after(res: SimResult, axis: str, fraction: float) -> float:
     return float(np.sqrt(np.mean(tail**2)))
 
 
-def b1(cycles: int = 22) -> Row:
+# 50 back-and-forth strokes, about 2200 s: from zero the MIT states settle in about 1100 s
+# here (the seed: 400 s), so the last quarter is "after convergence" for both rules
+CYCLES = 50
+AFTER = 0.25
+# the seed's effect is -23 %: a pass needs a clear reduction, not a difference in the noise
+B1_MARGIN = 0.95
+
+
+def b1(cycles: int = CYCLES) -> Row:
     pts = knuckle_cycles(cycles)
     fixed, _, _ = simulate("path_p_ff", pts)
     mit, chain, _ = simulate("adaptive_mit", pts)
-    f, m = rms_after(fixed, "knuckle", 0.2), rms_after(mit, "knuckle", 0.2)
+    f, m = rms_after(fixed, "knuckle", AFTER), rms_after(mit, "knuckle", AFTER)
     z = chain.block("aff_knuckle").gains()
+    ideal = _knuckle_model()
     _plot_errors(
         "B1_error", "B1: knuckle position error, ideal model", {"fixed": fixed, "MIT": mit}
     )
     return Row(
         "B1 adaptive FF (MIT), ideal model",
         "1.6 mm vs 2.1 mm fixed (-23 %)",
-        f"{m * 1e3:.2f} mm vs {f * 1e3:.2f} mm fixed ({100 * (m / f - 1):+.0f} %); "
-        f"z+ {z['z_out']:.1f}, z- {z['z_in']:.1f}",
-        m < f,
+        f"{m * 1e3:.3f} mm vs {f * 1e3:.3f} mm fixed ({100 * (m / f - 1):+.1f} %); "
+        f"z+ {z['z_out']:.2f} ({100 * (z['z_out'] / ideal.kff_out - 1):+.1f} % of the ideal "
+        f"gain), z- {z['z_in']:.2f} ({100 * (z['z_in'] / ideal.kff_in - 1):+.1f} %)",
+        m < B1_MARGIN * f,
     )
+
+
+def _knuckle_model():
+    """The controller's crane model of the knuckle cylinder (kff = A / Qmax, the ideal gains)."""
+    cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
+    return cfg.crane.actuators["knuckle"]
 
 
 # the valve delivers 20 % more flow and the piston area is 20 % smaller than the controller's
@@ -114,16 +131,14 @@ def b1(cycles: int = 22) -> Row:
 B2_MISMATCH = {"knuckle": {"qmax": 1.2, "area_a": 0.8}}
 
 
-def b2(cycles: int = 22) -> Row:
+def b2(cycles: int = CYCLES) -> Row:
     pts = knuckle_cycles(cycles)
     fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH)
     mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH)
     ss, _, _ = simulate("adaptive_sign_sign", pts, B2_MISMATCH)
-    f, m, s = (rms_after(r, "knuckle", 0.2) for r in (fixed, mit, ss))
+    f, m, s = (rms_after(r, "knuckle", AFTER) for r in (fixed, mit, ss))
     z = chain.block("aff_knuckle").gains()
-    model = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml").crane.actuators[
-        "knuckle"
-    ]
+    model = _knuckle_model()
     area_ratio = model.kff_in / model.kff_out  # the controller model's A_b / A_a
     ratio = z["z_in"] / z["z_out"]
     _plot_errors(
@@ -158,18 +173,28 @@ def forced_swing_floor(
     as it moved in ``res``. Tip velocity feedback (Eq. 3.28-3.29) adds damping but leaves the
     forced angle -a_tip/g of an accelerating tip, so this is what an anti-swing of that
     damping can at best reach on the run's tip motion: the floor under the "-80 %" rows.
+    The pendulum swings in the world frame and is read in the slew frame, as the truths are
+    (alpha radial, beta tangential), so a slewing tip's centripetal pull shows in alpha.
     """
     tip = np.array([t.tip for t in res.truths])
+    slew = np.array([t.actuators["slew"] for t in res.truths])
     acc = np.gradient(np.gradient(tip[:, :2], ts, axis=0), ts, axis=0)
     wn = math.sqrt(9.81 / wire_length)
     theta, rate = np.zeros(2), np.zeros(2)
-    out = np.empty((len(acc), 2))
-    for k, a in enumerate(acc):  # semi-implicit Euler; alpha swings with world x, beta with y
+    world = np.empty((len(acc), 2))
+    for k, a in enumerate(acc):  # semi-implicit Euler; theta[0] swings with world x, [1] with y
         rate += ts * (-2 * zeta * wn * rate - wn * wn * theta - a / wire_length)
         theta += ts * rate
-        out[k] = theta
-    rms = np.sqrt(np.mean(out**2, axis=0))
-    return float(rms[0]), float(rms[1])
+        world[k] = theta
+    c, s = np.cos(slew), np.sin(slew)
+    radial = c * world[:, 0] + s * world[:, 1]
+    tangential = -s * world[:, 0] + c * world[:, 1]
+    return float(np.sqrt(np.mean(radial**2))), float(np.sqrt(np.mean(tangential**2)))
+
+
+def removed_share(none: float, ours: float, floor: float) -> float:
+    """Share of the removable swing (what lies above the forced floor) the controller removed."""
+    return (none - ours) / (none - floor) if none > floor else math.nan
 
 
 def band_rms(x: np.ndarray, lo_hz: float, hi_hz: float, ts: float = 0.01) -> float:
@@ -220,18 +245,19 @@ ZETA_DESIGN = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
 BETA_BAND_HZ = (1.0, 5.0)
 
 
-def _plot(name: str, title: str, series: dict[str, tuple[np.ndarray, str]], ylabel: str) -> str:
-    """One figure of time series (label -> (values, axis title)), written to runs/reproduce."""
+def _plot(name: str, title: str, series: dict[str, tuple], ylabel: str) -> str:
+    """One figure of time series (label -> (values, axis title[, start time s])), written to
+    runs/reproduce; series with the same axis title share a panel."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = sorted({panel for _, panel in series.values()})
+    panels = sorted({value[1] for value in series.values()})
     fig, axes = plt.subplots(len(panels), 1, figsize=(10, 3 * len(panels)), squeeze=False)
-    for label, (y, panel) in series.items():
+    for label, (y, panel, *start) in series.items():
         ax = axes[panels.index(panel), 0]
-        ax.plot(np.arange(len(y)) * 0.01, y, label=label, lw=0.8)
+        ax.plot((start[0] if start else 0.0) + np.arange(len(y)) * 0.01, y, label=label, lw=0.8)
         ax.set_title(panel)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
@@ -247,15 +273,14 @@ def _plot(name: str, title: str, series: dict[str, tuple[np.ndarray, str]], ylab
 
 
 def _plot_errors(name: str, title: str, runs: dict[str, SimResult]) -> str:
-    return _plot(
-        name,
-        title,
-        {
-            label: ((r["path.x_ref_knuckle"] - r["x_knuckle"]) * 1e3, "knuckle e = x_ref - x")
-            for label, r in runs.items()
-        },
-        "mm",
-    )
+    """Knuckle error of each run, whole and over the last AFTER share (where the RMS is taken)."""
+    series = {}
+    for label, r in runs.items():
+        e = (r["path.x_ref_knuckle"] - r["x_knuckle"]) * 1e3
+        k0 = int(len(e) * (1 - AFTER))
+        series[label] = (e, "a: knuckle e = x_ref - x")
+        series[f"{label} "] = (e[k0:], "b: the last quarter, where the RMS is taken", k0 * 0.01)
+    return _plot(name, title, series, "mm")
 
 
 def c1() -> Row:
@@ -296,7 +321,8 @@ def c1() -> Row:
         "C1 2D anti-swing, ka 5 m/s, Lw 2 m",
         "swing strongly reduced; unstable at high ka",
         f"rms alpha {a0 * 1e3:.1f} -> {a1 * 1e3:.1f} mrad ({100 * (a1 / a0 - 1):+.0f} %; "
-        f"forced-swing floor {floor * 1e3:.1f}, {100 * (floor / a0 - 1):+.0f} %); "
+        f"forced-swing floor {floor * 1e3:.1f}, {100 * (floor / a0 - 1):+.0f} %; "
+        f"{100 * removed_share(a0, a1, floor):.0f} % of the swing above it removed); "
         f"zeta {zeta[5.0]:.2f} vs Eq. 3.47 {ZETA_DESIGN:.2f}; {high}",
         ok,
     )
@@ -334,8 +360,11 @@ def c2() -> Row:
         f"alpha {a0 * 1e3:.2f} -> {a1 * 1e3:.2f} (AS) -> {a2 * 1e3:.2f} (AS+PF) "
         f"({100 * (a2 / a0 - 1):+.0f} %), "
         f"beta {b0 * 1e3:.2f} -> {b1_ * 1e3:.2f} -> {b2_ * 1e3:.2f} mrad "
-        f"({100 * (b2_ / b0 - 1):+.0f} %); forced-swing floor alpha {fa * 1e3:.2f}, "
-        f"beta {fb * 1e3:.2f}; beta {BETA_BAND_HZ[0]:g}-{BETA_BAND_HZ[1]:g} Hz "
+        f"({100 * (b2_ / b0 - 1):+.0f} %); forced-swing floor alpha {fa * 1e3:.2f} "
+        f"({100 * (fa / a0 - 1):+.0f} %), beta {fb * 1e3:.2f} ({100 * (fb / b0 - 1):+.0f} %); "
+        f"swing above the floor removed: alpha {100 * removed_share(a0, a2, fa):.0f} %, "
+        f"beta {100 * removed_share(b0, b2_, fb):.0f} %; "
+        f"beta {BETA_BAND_HZ[0]:g}-{BETA_BAND_HZ[1]:g} Hz "
         f"{osc['anti_swing_3d'] * 1e3:.2f} (AS) -> {osc['anti_swing_3d_pf'] * 1e3:.2f} mrad "
         f"(AS+PF); {cost}",
         ok,
@@ -344,12 +373,95 @@ def c2() -> Row:
 
 SCENARIOS = {"B1": b1, "B2": b2, "C1": c1, "C2": c2}
 
+# the workspace the random paths sample (the knuckle kept off its stretched-out singularity)
+SURVEY_RANGES = {"slew": (-1.5, 1.5), "main": (1.30, 1.60), "knuckle": (1.45, 1.80)}
+
+
+def random_path(rng: np.random.Generator, planar: bool) -> list[list[float]]:
+    """3 to 6 random points in SURVEY_RANGES (slew still when ``planar``), back to the start."""
+    pts = []
+    for _ in range(int(rng.integers(3, 7))):
+        slew = 0.0 if planar else round(float(rng.uniform(*SURVEY_RANGES["slew"])), 2)
+        main, knuckle = (
+            round(float(rng.uniform(*SURVEY_RANGES[a])), 3) for a in ("main", "knuckle")
+        )
+        pts.append([slew, main, knuckle])
+    return [*pts, [START["slew"], START["main"], START["knuckle"]]]
+
+
+def survey(n: int, seed: int) -> list[dict]:
+    """The C1 and C2 controllers on ``n`` seeded random paths each: how far the reduction and
+    the forced-swing floor move with the path, i.e. how much a "-80 %" row says about the
+    controller and how much about the path it was measured on."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for planar, controller in ((True, "anti_swing_2d"), (False, "anti_swing_3d_pf")):
+        for _ in range(n):
+            pts = random_path(rng, planar)
+            none = simulate("no_anti_swing", pts, payload=62.5)[0]
+            ours = simulate(controller, pts, payload=62.5)[0]
+            floor = forced_swing_floor(none, ZETA_DESIGN, 2.0)
+            row = {"controller": controller, "points": pts, "duration_s": round(none.t[-1], 1)}
+            for i, angle in enumerate(("alpha", "beta")[: 1 if planar else 2]):
+                r0, r1, f = swing_rms(none)[i], swing_rms(ours)[i], floor[i]
+                row[angle] = {
+                    "none_mrad": r0 * 1e3,
+                    "ours_mrad": r1 * 1e3,
+                    "floor_mrad": f * 1e3,
+                    "change": r1 / r0 - 1,
+                    "floor_change": f / r0 - 1,
+                    # None where the swing never rose above the floor (nothing to remove)
+                    "removed_share": None if r0 <= f else removed_share(r0, r1, f),
+                }
+            rows.append(row)
+    return rows
+
+
+def print_survey(rows: list[dict]) -> None:
+    print(
+        f"{'controller':<18} {'path':>6}  {'angle':<6} {'none':>6} {'ours':>6} {'floor':>6} "
+        f"{'change':>7} {'floor':>7} {'removed':>8}"
+    )
+    for row in rows:
+        for angle in ("alpha", "beta"):
+            if angle in row:
+                a = row[angle]
+                print(
+                    f"{row['controller']:<18} {row['duration_s']:>5.0f}s  {angle:<6} "
+                    f"{a['none_mrad']:>6.1f} {a['ours_mrad']:>6.1f} {a['floor_mrad']:>6.1f} "
+                    f"{100 * a['change']:>+6.0f}% {100 * a['floor_change']:>+6.0f}% "
+                    + (
+                        f"{100 * a['removed_share']:>7.0f}%"
+                        if a["removed_share"] is not None
+                        else "      -"
+                    )
+                )
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crane reproduce", description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*", help=f"subset of {', '.join(SCENARIOS)}")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--survey",
+        type=int,
+        metavar="N",
+        help="instead: the C1 and C2 controllers on N seeded random paths each (survey.json)",
+    )
+    ap.add_argument("--seed", type=int, default=1, help="the survey's random seed (default 1)")
     args = ap.parse_args(argv)
+    if args.survey is not None:
+        if args.survey < 1:
+            print(f"crane reproduce: --survey needs N >= 1, got {args.survey}", file=sys.stderr)
+            return 2
+        rows = survey(args.survey, args.seed)
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            print_survey(rows)
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "survey.json").write_text(json.dumps(rows, indent=2))
+        return 0
     names = args.scenarios or list(SCENARIOS)
     unknown = [n for n in names if n not in SCENARIOS]
     if unknown:

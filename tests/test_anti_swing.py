@@ -94,17 +94,33 @@ def test_too_high_a_gain_leaves_the_payload_oscillating():
 
 
 def test_forced_swing_floor_is_the_quasi_static_angle_of_an_accelerating_tip():
-    """A tip accelerating at a constant 0.2 m/s^2 along x for 20 s: the damped pendulum settles
-    at -a/g, so the floor's alpha RMS approaches a/g and its beta stays zero."""
+    """A tip accelerating at a constant 0.2 m/s^2 for 20 s: the damped pendulum settles at
+    -a/g, so the floor's RMS approaches a/g in the slew-frame angle the motion is along:
+    alpha (radial) when the tip runs along the boom, beta (tangential) across it."""
     from types import SimpleNamespace
 
     from runtime.reproduce import forced_swing_floor
 
     t = np.arange(2000) * 0.01
-    run = SimpleNamespace(truths=[SimpleNamespace(tip=(0.1 * s * s, 0.0, 3.0)) for s in t])
-    fa, fb = forced_swing_floor(run, zeta=0.7, wire_length=2.0)
+
+    def run(slew: float, direction: tuple[float, float]):
+        return SimpleNamespace(
+            truths=[
+                SimpleNamespace(
+                    tip=(0.1 * s * s * direction[0], 0.1 * s * s * direction[1], 3.0),
+                    actuators={"slew": slew},
+                )
+                for s in t
+            ]
+        )
+
+    fa, fb = forced_swing_floor(run(0.0, (1.0, 0.0)), zeta=0.7, wire_length=2.0)
     assert fa == pytest.approx(0.2 / 9.81, rel=0.05)
-    assert fb == 0.0
+    assert fb == pytest.approx(0.0, abs=1e-12)
+    # slewed a quarter turn, the boom points along world y: motion along x is now tangential
+    fa, fb = forced_swing_floor(run(math.pi / 2, (1.0, 0.0)), zeta=0.7, wire_length=2.0)
+    assert fa == pytest.approx(0.0, abs=1e-12)
+    assert fb == pytest.approx(0.2 / 9.81, rel=0.05)
 
 
 def test_3d_anti_swing_and_pressure_feedback_on_the_reproduction_path():
