@@ -60,6 +60,28 @@ class BackwardEulerIntegrator:
         return self.y
 
 
+class ConditionalIntegrator(BackwardEulerIntegrator):
+    """The backward-Euler integrator that stops while its output cannot take effect.
+
+    ``u_out`` is the command the integrated motion ends up in (the axis's valve signal of the
+    previous tick, ``u_<axis>@prev``). While |u_out| >= ``u_limit`` and u pushes the same way,
+    the state holds: conditional integration, the textbook anti-windup. Beyond the seed, whose
+    Eq. 3.27-3.29 add the anti-swing velocity without one: when a saturated valve cannot
+    deliver the anti-swing motion, integrating it anyway leaves an offset in the position
+    reference that the position loop pays back later, as swing (README, "make reproduce").
+    """
+
+    inputs = ("u", "u_out")
+
+    def __init__(self, ts: float, u_limit: float = 0.99, **kwargs) -> None:
+        super().__init__(ts, **kwargs)
+        self.u_limit = check_positive("u_limit", u_limit)
+
+    def step(self, u: float, u_out: float) -> float:  # type: ignore[override]
+        self.hold = abs(u_out) >= self.u_limit and u * u_out > 0.0
+        return super().step(u)
+
+
 class BackwardDifference:
     """Velocity from a position sensor: v_k = (x_k - x_{k-1}) / Ts, optionally low-passed.
 

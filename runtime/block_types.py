@@ -19,7 +19,11 @@ from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
-from control_blocks.integrators import BackwardDifference, BackwardEulerIntegrator
+from control_blocks.integrators import (
+    BackwardDifference,
+    BackwardEulerIntegrator,
+    ConditionalIntegrator,
+)
 from control_blocks.path_generator import TrapezoidalPathGenerator
 
 
@@ -140,6 +144,14 @@ BLOCK_TYPES: dict[str, Builder] = {
         p.number("lower") if p.has("lower") else float("-inf"),
         p.number("upper") if p.has("upper") else float("inf"),
         p.number("leak_tc") if p.has("leak_tc") else None,
+    ),
+    "conditional_integrator": lambda p, axis, ctx: ConditionalIntegrator(
+        ctx.ts,
+        p.number("u_limit", 0.99),
+        initial=p.number("initial", 0.0),
+        lower=p.number("lower") if p.has("lower") else float("-inf"),
+        upper=p.number("upper") if p.has("upper") else float("inf"),
+        leak_tc=p.number("leak_tc") if p.has("leak_tc") else None,
     ),
     "differentiator": lambda p, axis, ctx: BackwardDifference(
         ctx.ts, p.number("wf", None) if p.has("wf") else None

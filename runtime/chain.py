@@ -4,6 +4,10 @@ Built from a controller YAML file (see ``config/controllers/``): which blocks, i
 their parameters and how their ports connect. Every name is resolved to a list index when the
 chain is built, so a tick is a loop over (step function, input indices, output indices) with no
 look-ups by name. A signal is a chain input or ``<block>.<port>`` (renamed with ``outputs:``).
+An input may also connect to ``<signal>@prev``: that signal's value in the previous tick (0.0
+in the first), the unit delay that closes a loop from a later block back to an earlier one,
+for example the valve command back to an anti-swing integrator that must stop while it
+saturates.
 """
 
 from __future__ import annotations
@@ -120,6 +124,8 @@ def load_controller(path: str | Path) -> ControllerConfig:
             raise root.error(key, f"expected a list of signal names, got {names!r}")
         if len(set(names)) != len(names):
             raise root.error(key, f"duplicate signal names in {names}")
+    if any("@" in n for n in inputs):
+        raise root.error("inputs", f"signal names may not contain '@' ({inputs})")
     entries = root.raw("blocks")
     if not isinstance(entries, list) or not entries:
         raise root.error("blocks", "expected a non-empty list of blocks")
@@ -154,6 +160,7 @@ def load_controller(path: str | Path) -> ControllerConfig:
     return cfg
 
 
+PREV = "@prev"  # suffix of a signal name: its value in the previous tick
 _ENTRY_KEYS = ("_key", "name", "type", "axis", "axes", "params", "connect", "outputs")
 
 
@@ -171,10 +178,21 @@ class Chain:
             index[name] = len(index)
         self.nodes: list[Node] = []
         self.by_name: dict[str, Node] = {}
+        self._delayed: list[tuple[Section, str, str]] = []  # (connect section, port, signal)
         for entry in cfg.blocks:
             node = self._build_node(entry, index)
             self.nodes.append(node)
             self.by_name[node.name] = node
+        for connect, port, signal in self._delayed:
+            if signal[: -len(PREV)] not in index:
+                raise connect.error(
+                    port, f"{signal!r} delays an unknown signal {signal[: -len(PREV)]!r}"
+                )
+        # (slot of x@prev, slot of x), copied at the start of a tick, before x is recomputed
+        self._delays = tuple(
+            (index[sig], index[sig[: -len(PREV)]])
+            for sig in dict.fromkeys(d[2] for d in self._delayed)
+        )
         root = Section({"outputs": cfg.outputs}, cfg.file)
         for name in cfg.outputs:
             if name not in index:
@@ -211,6 +229,9 @@ class Chain:
         in_idx = []
         for port in block.inputs:
             signal = connect.string(port, port)
+            if signal.endswith(PREV):
+                self._delayed.append((connect, port, signal))
+                index.setdefault(signal, len(index))
             if signal not in index:
                 raise connect.error(
                     port, f"input {port!r} of block {name!r} connects to unknown signal {signal!r}"
@@ -225,6 +246,8 @@ class Chain:
         out_idx = []
         for port in block.outputs:
             signal = renames.string(port, f"{name}.{port}")
+            if "@" in signal:
+                raise renames.error(port, f"signal names may not contain '@' ({signal!r})")
             if signal in index:
                 raise renames.error(port, f"signal {signal!r} already has a source")
             index[signal] = len(index)
@@ -235,6 +258,8 @@ class Chain:
     def step(self, inputs: Sequence[float]) -> list[float]:
         """Run every block once; returns the chain outputs (the same list object each tick)."""
         s = self.signals
+        for dst, src in self._delays:
+            s[dst] = s[src]
         for i in range(self.n_inputs):
             s[i] = inputs[i]
         self.ticks += 1

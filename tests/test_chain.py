@@ -96,6 +96,21 @@ def test_chain_computes_the_control_law_in_order(path_cfg_file):
             "blocks[1][slew].params.axis",
             "unknown actuator 'jib'",
         ),
+        (
+            lambda d: d["blocks"][1]["connect"].update(x="u_boom@prev"),
+            "blocks[1][slew].connect.x",
+            "'u_boom@prev' delays an unknown signal 'u_boom'",
+        ),
+        (
+            lambda d: d["blocks"][2].update(outputs={"u": "u_<axis>@prev"}),
+            "blocks[2][slew].outputs.u",
+            "may not contain '@'",
+        ),
+        (
+            lambda d: d.update(inputs=["x_slew@prev", "x_main", "x_knuckle"]),
+            "inputs",
+            "may not contain '@'",
+        ),
     ],
 )
 def test_malformed_config_refuses_to_load_naming_file_and_key(tmp_path, base, mutate, key, message):
@@ -139,3 +154,37 @@ def test_per_block_timing_excludes_warm_up(path_cfg_file):
     assert set(timing) == {n.name for n in chain.nodes}
     assert all(t["count"] == 50 for t in timing.values())
     assert all(t["max_us"] >= t["p99_us"] >= t["p50_us"] > 0 for t in timing.values())
+
+
+def test_prev_reference_is_the_signal_one_tick_late(tmp_path):
+    """``x@prev`` closes a loop back to an earlier block: the value of the tick before (0.0
+    in the first), even when x is computed later in the same chain."""
+    data = {
+        "name": "delay",
+        "inputs": ["x"],
+        "outputs": ["total.y"],
+        "blocks": [
+            # total = x + (total of the tick before): a running sum through the delay
+            {
+                "name": "total",
+                "type": "sum",
+                "params": {"weights": [1.0, 1.0]},
+                "connect": {"x0": "x", "x1": "total.y@prev"},
+            },
+            {
+                "name": "late",
+                "type": "sum",
+                "params": {"weights": [1.0]},
+                "connect": {"x0": "x@prev"},
+            },
+        ],
+    }
+    chain = Chain(load_controller(write(tmp_path, data)))
+    seen = []
+    for x in (1.0, 2.0, 3.0, 4.0):
+        chain.step([x])
+        seen.append((chain.signal("total.y"), chain.signal("late.y")))
+    assert seen == [(1.0, 0.0), (3.0, 1.0), (6.0, 2.0), (10.0, 3.0)]
+    chain.reset()
+    chain.step([5.0])
+    assert (chain.signal("total.y"), chain.signal("late.y")) == (5.0, 0.0)

@@ -3,7 +3,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from control_blocks.integrators import BackwardDifference, BackwardEulerIntegrator
+from control_blocks.integrators import (
+    BackwardDifference,
+    BackwardEulerIntegrator,
+    ConditionalIntegrator,
+)
 from control_blocks.validation import ParameterError
 
 TS = 0.01
@@ -36,6 +40,17 @@ def test_integrator_limits_and_anti_windup():
     assert integ.step(-10.0) == pytest.approx(0.9)
     integ.reset()
     assert integ.y == 0.0
+
+
+def test_conditional_integrator_stops_only_while_its_output_saturates_the_same_way():
+    integ = ConditionalIntegrator(TS, u_limit=0.99)
+    assert integ.step(1.0, 0.5) == pytest.approx(TS)  # valve not saturated: integrates
+    assert integ.step(1.0, 1.0) == pytest.approx(TS)  # saturated, pushing further: holds
+    assert integ.step(1.0, -1.0) == pytest.approx(2 * TS)  # saturated the other way
+    assert integ.step(-1.0, 1.0) == pytest.approx(TS)  # back off a saturated valve: free
+    assert integ.step(-1.0, -0.995) == pytest.approx(TS)  # at the limit, same way: holds
+    with pytest.raises(ParameterError, match="'u_limit'"):
+        ConditionalIntegrator(TS, u_limit=0.0)
 
 
 def test_integrator_parameter_errors():

@@ -28,9 +28,10 @@ blocks:
   # (measured, see README). The seed's Eq. 3.27-3.29 feed the anti-swing velocity forward only.
   - for_each: [slew, main, knuckle]
     name: as_pos_<axis>
-    type: integrator
+    # stops integrating while the axis's valve is saturated the same way (anti-windup)
+    type: conditional_integrator
     params: {lower: -0.03, upper: 0.03}  # the anti-swing may move each actuator 3 cm (rad) off the path
-    connect: {u: swing.v_<axis>}
+    connect: {u: swing.v_<axis>, u_out: u_<axis>@prev}
   - for_each: [slew, main, knuckle]
     name: xr_<axis>
     type: sum
