@@ -1,4 +1,5 @@
-"""Compute time of one tick of the 3-actuator path-control chain, and of each block.
+"""Compute time of one tick of the 3-actuator path-control chain, and of each block; then of
+the heaviest shipped chain (3D anti-swing with pressure feedback).
 
 Prints median and p99 in microseconds and as a share of the 10 ms period. The chain runs a
 real path against the ideal actuators, so every block does its moving-path work. Run with
@@ -23,12 +24,21 @@ START = [0.0, 1.30, 1.90]
 POINTS = [[0.5, 1.45, 1.75], [0.8, 1.40, 1.60], [0.2, 1.25, 1.80], [0.0, 1.30, 1.90]]
 
 
+def swing_inputs(k: int) -> list[float]:
+    """alpha, beta, wire length, slew chamber pressures: a 0.35 Hz swing of 20 mrad."""
+    phase = 2.2 * k * 0.01
+    return [0.02 * np.sin(phase), 0.02 * np.cos(phase), 2.0, 2.0e6, 2.1e6]
+
+
 def run(chain: Chain, plant: IdealActuators, ticks: int) -> np.ndarray:
     chain.block("path").start(POINTS, start=START)
     times = np.zeros(ticks, dtype=np.int64)
     perf = time.perf_counter_ns
+    extra = len(chain.cfg.inputs) > len(AXES)  # the anti-swing chain also reads swing inputs
     for k in range(ticks):
         x = plant.read()
+        if extra:
+            x = [*x, *swing_inputs(k)]
         t0 = perf()
         out = chain.step(x)
         times[k] = perf() - t0
@@ -66,6 +76,20 @@ def main() -> None:
     for name, s in chain.block_timing().items():
         share = 100 * s["p99_us"] / period_us
         print(f"  {name:<18}{s['p50_us']:>10.2f}{s['p99_us']:>9.2f}{share:>13.3f}%")
+
+    # the heaviest shipped chain: 3D anti-swing with pressure feedback (kinematics every tick)
+    heavy = load_controller(CONFIG_DIR / "controllers" / "anti_swing_3d_pf.yaml")
+    gc.disable()
+    plant = IdealActuators(ideal_axes_from_crane(heavy.crane, AXES), heavy.ts, START)
+    t = run(Chain(heavy, profile=False), plant, ticks)[1000:] / 1e3
+    gc.enable()
+    n = len(Chain(heavy, profile=False).nodes)
+    print(f"\nchain {heavy.name} ({n} blocks), whole tick")
+    print(f"  median {np.median(t):7.1f} us ({100 * np.median(t) / period_us:.2f} % of period)")
+    print(
+        f"  p99    {np.percentile(t, 99):7.1f} us "
+        f"({100 * np.percentile(t, 99) / period_us:.2f} % of period)   goal <= 2 %"
+    )
 
 
 if __name__ == "__main__":
