@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import signal
 import threading
 import time
 from collections import deque
@@ -328,6 +329,17 @@ def main(argv: list[str] | None = None) -> int:
         f"emulator node crane/{args.id}/emulator/* ({args.mode}) on {listen or args.connect}",
         flush=True,
     )
+
+    def on_signal(signum, frame) -> None:
+        # realtime: finish the tick and close the session cleanly; lockstep blocks in recv(),
+        # so interrupt it. Installed explicitly, so SIGTERM (systemd, the demo) stops the node
+        # too, and an inherited "ignore SIGINT" (a background job) does not make it unstoppable.
+        node.stop()
+        if node.mode == "lockstep":
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     with contextlib.suppress(KeyboardInterrupt):
         node.run()
     return 0

@@ -1,6 +1,7 @@
 """The emulator's Zenoh node, in its own process, on loopback only."""
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -182,5 +183,29 @@ def test_realtime_node_follows_commands_and_goes_neutral_when_they_stop():
         assert proc.wait(timeout=20) == 0
     finally:
         session.close()
+        if proc.poll() is None:
+            proc.kill()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_realtime_node_stops_cleanly_on_a_signal(signum):
+    """systemd stops a unit with SIGTERM, a terminal with SIGINT: either ends the node with
+    exit code 0 and no traceback, even when the node inherited "ignore SIGINT" (as a
+    background job of a non-interactive shell does)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runtime.cli", "emulator", "--id", "sg1", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        assert proc.stdout.readline().startswith("emulator node"), proc.stderr.read()
+        time.sleep(0.5)  # in its tick loop
+        proc.send_signal(signum)
+        assert proc.wait(timeout=20) == 0
+        assert "Traceback" not in proc.stderr.read()
+    finally:
         if proc.poll() is None:
             proc.kill()
