@@ -55,9 +55,11 @@ def simulate(
     impulse: tuple[float, float, float] | None = None,
     hold_s: float = 1.0,
     overrides: dict | None = None,
+    prepare=None,
 ):
     """One lockstep run; ``mismatch`` scales emulator cylinder parameters (name -> factors),
-    ``overrides`` sets block parameters ({block: {param: value}}) before the run."""
+    ``overrides`` sets block parameters ({block: {param: value}}) before the run, and
+    ``prepare(chain)``, if given, runs last before the path starts (to load saved gains)."""
     params = load_emulator()
     for cyl, factors in (mismatch or {}).items():
         c = params.cylinder(cyl)
@@ -77,6 +79,8 @@ def simulate(
     for block, values in (overrides or {}).items():
         for name, value in values.items():
             setattr(loop.chain.block(block), name, value)
+    if prepare is not None:
+        prepare(loop.chain)
     reply = loop.submit("path_start", points=points)
     log = run_until_path_done(loop, reply, settle_s=hold_s, max_s=3600)
     res = log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault)

@@ -71,3 +71,21 @@ def test_adaptation_removes_most_of_a_20_percent_model_error():
     z = chain.block("aff_knuckle").gains()
     assert z["z_in"] / z["z_out"] == pytest.approx(14.72 * 1 / 1.2 / (26.51 * 0.8 / 1.2), rel=0.1)
     assert abs(z["z_in"] / z["z_out"] / (14.72 / 26.51) - 1) > 0.1
+
+
+def test_a_trained_crane_stays_trained_on_the_ideal_model(tmp_path):
+    """B1 in short, from saved gains: started at the ideal A/Qmax gains, the MIT states stay
+    within 1 % of them (they settle a little above, as in the seed) and the error equals the
+    fixed ideal gain's within 5 % (on this emulator there is no constant error to remove)."""
+    saved = tmp_path / "knuckle_gains.json"
+    saved.write_text(json.dumps({"rule": "mit", "z_out": 26.51, "z_in": 14.72}))
+    pts = knuckle_cycles(8)
+    fixed, _, _ = simulate("path_p_ff", pts)
+    mit, chain, _ = simulate(
+        "adaptive_mit", pts, prepare=lambda c: c.block("aff_knuckle").load(saved)
+    )
+    z = chain.block("aff_knuckle").gains()
+    assert z["z_out"] == pytest.approx(26.51, rel=0.01)
+    assert z["z_in"] == pytest.approx(14.72, rel=0.01)
+    f, m = rms_after(fixed, "knuckle", 0.5), rms_after(mit, "knuckle", 0.5)
+    assert m == pytest.approx(f, rel=0.05)
