@@ -184,10 +184,9 @@ class Chain:
             self.nodes.append(node)
             self.by_name[node.name] = node
         for connect, port, signal in self._delayed:
-            if signal[: -len(PREV)] not in index:
-                raise connect.error(
-                    port, f"{signal!r} delays an unknown signal {signal[: -len(PREV)]!r}"
-                )
+            base = signal[: -len(PREV)]
+            if "@" in base or base not in index:
+                raise connect.error(port, f"{signal!r} delays an unknown signal {base!r}")
         # (slot of x@prev, slot of x), copied at the start of a tick, before x is recomputed
         self._delays = tuple(
             (index[sig], index[sig[: -len(PREV)]])
