@@ -81,10 +81,10 @@ def main() -> None:
     heavy = load_controller(CONFIG_DIR / "controllers" / "anti_swing_3d_pf.yaml")
     gc.disable()
     plant = IdealActuators(ideal_axes_from_crane(heavy.crane, AXES), heavy.ts, START)
-    t = run(Chain(heavy, profile=False), plant, ticks)[1000:] / 1e3
+    heavy_chain = Chain(heavy, profile=False)
+    t = run(heavy_chain, plant, ticks)[1000:] / 1e3
     gc.enable()
-    n = len(Chain(heavy, profile=False).nodes)
-    print(f"\nchain {heavy.name} ({n} blocks), whole tick")
+    print(f"\nchain {heavy.name} ({len(heavy_chain.nodes)} blocks), whole tick")
     print(f"  median {np.median(t):7.1f} us ({100 * np.median(t) / period_us:.2f} % of period)")
     print(
         f"  p99    {np.percentile(t, 99):7.1f} us "

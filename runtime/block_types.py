@@ -58,6 +58,16 @@ def _path_generator(p: Section, axis: str | None, ctx: BuildContext) -> Trapezoi
     )
 
 
+def _integrator_params(p: Section) -> dict:
+    """initial, limits and leak of the integrator blocks (both types take the same ones)."""
+    return {
+        "initial": p.number("initial", 0.0),
+        "lower": p.number("lower") if p.has("lower") else float("-inf"),
+        "upper": p.number("upper") if p.has("upper") else float("inf"),
+        "leak_tc": p.number("leak_tc") if p.has("leak_tc") else None,
+    }
+
+
 def _position_feedforward(p: Section, axis: str | None, ctx: BuildContext) -> PositionFeedforward:
     a = _actuator(axis, ctx, p)
     return PositionFeedforward(
@@ -138,20 +148,9 @@ BLOCK_TYPES: dict[str, Builder] = {
     "band_pass_adaptive": lambda p, axis, ctx: AdaptiveBandPass(
         ctx.ts, p.number("wf_min", 0.1), p.number("wf_max", 1000.0)
     ),
-    "integrator": lambda p, axis, ctx: BackwardEulerIntegrator(
-        ctx.ts,
-        p.number("initial", 0.0),
-        p.number("lower") if p.has("lower") else float("-inf"),
-        p.number("upper") if p.has("upper") else float("inf"),
-        p.number("leak_tc") if p.has("leak_tc") else None,
-    ),
+    "integrator": lambda p, axis, ctx: BackwardEulerIntegrator(ctx.ts, **_integrator_params(p)),
     "conditional_integrator": lambda p, axis, ctx: ConditionalIntegrator(
-        ctx.ts,
-        p.number("u_limit", 0.99),
-        initial=p.number("initial", 0.0),
-        lower=p.number("lower") if p.has("lower") else float("-inf"),
-        upper=p.number("upper") if p.has("upper") else float("inf"),
-        leak_tc=p.number("leak_tc") if p.has("leak_tc") else None,
+        ctx.ts, p.number("u_limit", 0.99), **_integrator_params(p)
     ),
     "differentiator": lambda p, axis, ctx: BackwardDifference(
         ctx.ts, p.number("wf", None) if p.has("wf") else None

@@ -405,9 +405,10 @@ def survey(n: int, seed: int) -> list[dict]:
             none = simulate("no_anti_swing", pts, payload=62.5)[0]
             ours = simulate(controller, pts, payload=62.5)[0]
             floor = forced_swing_floor(none, ZETA_DESIGN, 2.0)
+            rms0, rms1 = swing_rms(none), swing_rms(ours)
             row = {"controller": controller, "points": pts, "duration_s": round(none.t[-1], 1)}
             for i, angle in enumerate(("alpha", "beta")[: 1 if planar else 2]):
-                r0, r1, f = swing_rms(none)[i], swing_rms(ours)[i], floor[i]
+                r0, r1, f = rms0[i], rms1[i], floor[i]
                 row[angle] = {
                     "none_mrad": r0 * 1e3,
                     "ours_mrad": r1 * 1e3,

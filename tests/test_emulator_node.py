@@ -16,27 +16,22 @@ from plant_emulator.node import sample_to_json, truth_to_json
 zenoh = pytest.importorskip("zenoh")
 
 
-@pytest.fixture(scope="module")
-def node():
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+def start_node(*args: str, **popen) -> tuple[subprocess.Popen, str]:
+    """`crane emulator ARGS` in its own process, listening on a free loopback port."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "runtime.cli",
-            "emulator",
-            "--mode",
-            "lockstep",
-            "--id",
-            "t1",
-            "--listen",
-            endpoint,
-        ],
+        [sys.executable, "-m", "runtime.cli", "emulator", *args, "--listen", endpoint],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        **popen,
     )
+    return proc, endpoint
+
+
+@pytest.fixture(scope="module")
+def node():
+    proc, endpoint = start_node("--mode", "lockstep", "--id", "t1")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -139,14 +134,7 @@ def test_shutdown_request_stops_the_node(node):
 
 
 def test_realtime_node_follows_commands_and_goes_neutral_when_they_stop():
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "runtime.cli", "emulator", "--id", "rt1", "--listen", endpoint],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc, endpoint = start_node("--id", "rt1")
     session = zenoh.open(zenoh_config(connect=[endpoint]))
     try:
         sub = session.declare_subscriber(
@@ -192,13 +180,8 @@ def test_realtime_node_stops_cleanly_on_a_signal(signum):
     """systemd stops a unit with SIGTERM, a terminal with SIGINT: either ends the node with
     exit code 0 and no traceback, even when the node inherited "ignore SIGINT" (as a
     background job of a non-interactive shell does)."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "runtime.cli", "emulator", "--id", "sg1", "--listen", endpoint],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    proc, _ = start_node(
+        "--id", "sg1", preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)
     )
     try:
         assert proc.stdout.readline().startswith("emulator node"), proc.stderr.read()
