@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from pathlib import Path
+
+from config import Section
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"  # the emulator node listens here
 DEFAULT_RUNTIME_ENDPOINT = "tcp/127.0.0.1:7450"  # the runtime listens here for operators
@@ -44,3 +47,18 @@ def key(crane_id: str, *parts: str) -> str:
     if not crane_id or "/" in crane_id or "*" in crane_id:
         raise ValueError(f"crane id {crane_id!r} must be a non-empty name without '/' or '*'")
     return "/".join(("crane", crane_id, *parts))
+
+
+def zenoh_auth(sec: Section, base: Path) -> dict:
+    """Zenoh user/password authentication: this side's identity and the allowed peers."""
+    sec.reject_unknown(("user", "password_file", "dictionary_file"))
+    pw_file = (base.parent / sec.string("password_file")).resolve()
+    dict_file = (base.parent / sec.string("dictionary_file")).resolve()
+    for k, f in (("password_file", pw_file), ("dictionary_file", dict_file)):
+        if not f.exists():
+            raise sec.error(k, f"file {f} not found")
+    return {
+        "transport/auth/usrpwd/user": sec.string("user"),
+        "transport/auth/usrpwd/password": pw_file.read_text().strip(),
+        "transport/auth/usrpwd/dictionary_file": str(dict_file),
+    }

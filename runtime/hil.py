@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from config import ConfigError
-from runtime.service import load_run_config
+from runtime.run_config import load_run_config
 
 NETNS_ENV = "CRANE_HIL_NETNS"
 

@@ -10,112 +10,23 @@ close the HAL before exiting.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import signal
 import sys
 from pathlib import Path
 
-from config import CONFIG_DIR, ConfigError, Section, load_yaml
-from config.bus import DEFAULT_RUNTIME_ENDPOINT
+from config import CONFIG_DIR, ConfigError
 from io_drivers.base import HalError
 from io_drivers.factory import make_hal
 from io_drivers.sim import SimHal
-from runtime.chain import ControllerConfig, load_controller
 from runtime.clock import MonotonicClock, SimulatedClock
 from runtime.hal_io import HalIO
 from runtime.loop import ControlLoop
 from runtime.paths import load_path
-from runtime.rt import RtSettings, apply_rt, format_report, restore_gc
-from runtime.scheduler import OverrunPolicy
+from runtime.rt import apply_rt, format_report, restore_gc
+from runtime.run_config import RunConfig, load_run_config
 from runtime.telemetry import BASE_COLUMNS, STATE_CODES, Telemetry
-
-
-@dataclasses.dataclass
-class RunConfig:
-    file: str
-    controller: ControllerConfig
-    crane_id: str
-    clock: str
-    hal: Section
-    zenoh_listen: list[str] = dataclasses.field(default_factory=lambda: [DEFAULT_RUNTIME_ENDPOINT])
-    zenoh_extra: dict = dataclasses.field(default_factory=dict)
-
-
-def load_run_config(path: str | Path) -> RunConfig:
-    path = Path(path)
-    root = Section(load_yaml(path), path)
-    root.reject_unknown(
-        ("controller", "crane_id", "clock", "hal", "rt", "scheduler", "zenoh", "description")
-    )
-    ctrl_path = (path.parent / root.string("controller")).resolve()
-    if not ctrl_path.exists():
-        raise root.error("controller", f"controller file {ctrl_path} not found")
-    controller = load_controller(ctrl_path)
-    if root.has("rt"):
-        rt = root.section("rt")
-        rt.reject_unknown(("enabled", "priority", "lock_memory", "cpus", "freeze_gc"))
-        controller = dataclasses.replace(
-            controller,
-            rt=RtSettings(
-                enabled=rt.boolean("enabled", False),
-                priority=rt.integer("priority", 80, lo=1, hi=99),
-                lock_memory=rt.boolean("lock_memory", True),
-                cpus=tuple(rt.raw("cpus", [])),
-                freeze_gc=rt.boolean("freeze_gc", True),
-            ),
-        )
-    if root.has("scheduler"):
-        sch = root.section("scheduler")
-        sch.reject_unknown(("overrun_policy", "max_consecutive_overruns"))
-        base = controller.scheduler
-        controller = dataclasses.replace(
-            controller,
-            scheduler=dataclasses.replace(
-                base,
-                overrun_policy=OverrunPolicy(
-                    sch.string(
-                        "overrun_policy", base.overrun_policy.value, choices=("skip", "catch_up")
-                    )
-                ),
-                max_consecutive_overruns=sch.integer(
-                    "max_consecutive_overruns", base.max_consecutive_overruns, lo=1, hi=10_000
-                ),
-            ),
-        )
-    hal = root.section("hal")
-    hal.string("backend", choices=("sim", "zenoh", "can"))
-    z = root.section("zenoh") if root.has("zenoh") else Section({}, path, "zenoh")
-    z.reject_unknown(("listen", "auth"))
-    listen = z.raw("listen", [DEFAULT_RUNTIME_ENDPOINT])
-    if not isinstance(listen, list) or not all(isinstance(e, str) for e in listen):
-        raise z.error("listen", f"expected a list of endpoints, got {listen!r}")
-    extra = zenoh_auth(z.section("auth"), path) if z.has("auth") else {}
-    return RunConfig(
-        file=str(path),
-        controller=controller,
-        crane_id=root.string("crane_id", "hmf1"),
-        clock=root.string("clock", "realtime", choices=("realtime", "simulated")),
-        hal=hal,
-        zenoh_listen=listen,
-        zenoh_extra=extra,
-    )
-
-
-def zenoh_auth(sec: Section, base: Path) -> dict:
-    """Zenoh user/password authentication: this side's identity and the allowed peers."""
-    sec.reject_unknown(("user", "password_file", "dictionary_file"))
-    pw_file = (base.parent / sec.string("password_file")).resolve()
-    dict_file = (base.parent / sec.string("dictionary_file")).resolve()
-    for k, f in (("password_file", pw_file), ("dictionary_file", dict_file)):
-        if not f.exists():
-            raise sec.error(k, f"file {f} not found")
-    return {
-        "transport/auth/usrpwd/user": sec.string("user"),
-        "transport/auth/usrpwd/password": pw_file.read_text().strip(),
-        "transport/auth/usrpwd/dictionary_file": str(dict_file),
-    }
 
 
 class TrackingStats:

@@ -18,7 +18,8 @@ from config import CONFIG_DIR, ConfigError, Section
 from io_drivers.base import HalError
 from runtime.chain import load_controller
 from runtime.paths import load_path
-from runtime.service import RunConfig, RuntimeService
+from runtime.run_config import RunConfig
+from runtime.service import RuntimeService
 
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
