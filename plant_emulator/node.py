@@ -15,58 +15,87 @@ a FIFO of queries); all work happens on the node's own thread.
 from __future__ import annotations
 
 import contextlib
-import json
-import math
 import signal
 import threading
 import time
 from collections import deque
-from typing import Any
+
+import msgspec
 
 from config.bus import key, zenoh_config
+from contracts.emulator import (
+    ACTUATORS,
+    FAULT_KINDS,
+    EmptyRequest,
+    ErrorReply,
+    FaultReply,
+    InfoReply,
+    PayloadImpulse,
+    ResetReply,
+    ResetRequest,
+    SensorClear,
+    SensorDropout,
+    SensorFreeze,
+    SensorMessage,
+    SensorValid,
+    SensorValues,
+    ShutdownReply,
+    StepReply,
+    StepRequest,
+    SupplyLoss,
+    SupplyRestore,
+    TruthMessage,
+    ValveFree,
+    ValveSlow,
+    ValvesMessage,
+    ValveStuck,
+    WindGust,
+    WireError,
+    decode_fault,
+    decode_request,
+    encode,
+)
 from plant_emulator.model import CraneEmulator
 from plant_emulator.sensors import SensorSample
 
-FAULT_KINDS = (
-    "sensor_freeze",
-    "sensor_dropout",
-    "sensor_clear",
-    "valve_stuck",
-    "valve_free",
-    "valve_slow",
-    "supply_loss",
-    "supply_restore",
-    "payload_impulse",
-    "wind_gust",
-)
+__all__ = ["FAULT_KINDS", "EmulatorNode", "main", "sample_to_json", "truth_to_json"]
+
+
+def sensor_message(seq: int, s: SensorSample) -> SensorMessage:
+    return SensorMessage(
+        seq=seq,
+        tick=s.tick,
+        t=float(s.t),
+        values=SensorValues(**{k: (None if v != v else float(v)) for k, v in s.values.items()}),
+        valid=SensorValid(**{k: bool(v) for k, v in s.valid.items()}),
+    )
+
+
+def truth_message(seq: int, tick: int, tr) -> TruthMessage:
+    return TruthMessage(
+        seq=seq,
+        tick=tick,
+        t=float(tr.t),
+        actuators={k: float(v) for k, v in tr.actuators.items()},
+        tip=tuple(float(v) for v in tr.tip),
+        tip_rigid=tuple(float(v) for v in tr.tip_rigid),
+        payload=tuple(float(v) for v in tr.payload),
+        alpha=float(tr.alpha),
+        beta=float(tr.beta),
+        flex_angle=float(tr.flex_angle),
+        supply_pressure=float(tr.supply_pressure),
+        hydraulic_power=float(tr.hydraulic_power),
+        energy_drawn=float(tr.energy_drawn),
+    )
 
 
 def sample_to_json(seq: int, s: SensorSample) -> dict:
-    return {
-        "seq": seq,
-        "tick": s.tick,
-        "t": s.t,
-        "values": {k: (None if v != v else v) for k, v in s.values.items()},
-        "valid": s.valid,
-    }
+    """The sensors message as plain data (what a JSON reader of the wire sees)."""
+    return msgspec.to_builtins(sensor_message(seq, s))
 
 
 def truth_to_json(seq: int, tick: int, tr) -> dict:
-    return {
-        "seq": seq,
-        "tick": tick,
-        "t": tr.t,
-        "actuators": tr.actuators,
-        "tip": list(tr.tip),
-        "tip_rigid": list(tr.tip_rigid),
-        "payload": list(tr.payload),
-        "alpha": tr.alpha,
-        "beta": tr.beta,
-        "flex_angle": tr.flex_angle,
-        "supply_pressure": tr.supply_pressure,
-        "hydraulic_power": tr.hydraulic_power,
-        "energy_drawn": tr.energy_drawn,
-    }
+    return msgspec.to_builtins(truth_message(seq, tick, tr))
 
 
 class RequestError(ValueError):
@@ -98,103 +127,107 @@ class EmulatorNode:
         self._command_time_ns = 0
         self.command_timeouts = 0
         self.bad_commands = 0
+        self.internal_errors = 0
+        self._valves_decoder = msgspec.json.Decoder(ValvesMessage)
         self.seq = 0
         self._stop = threading.Event()
 
-    # ---- Zenoh callbacks: parse and hand over, never block ----
+    # ---- Zenoh callbacks: parse and hand over, never block, never raise ----
     def _on_valves(self, sample) -> None:
         try:
-            msg = json.loads(sample.payload.to_bytes())
-            cmds = [float(c) for c in msg["commands"]]
-            if len(cmds) not in (4, 5) or not all(math.isfinite(c) for c in cmds):
-                raise ValueError
-        except (ValueError, KeyError, TypeError):
-            self.bad_commands += 1
+            msg = self._valves_decoder.decode(sample.payload.to_bytes())
+        except Exception:  # msgspec's verdict, or a payload that cannot even be read
+            self.bad_commands += 1  # counted and ignored: the last good command stays
             return
-        self._latest_command.append((time.monotonic_ns(), msg.get("seq"), cmds))
+        self._latest_command.append((time.monotonic_ns(), msg.seq, list(msg.commands)))
 
     # ---- requests ----
-    def _handle(self, name: str, args: dict) -> dict:
+    def _handle(self, name: str, raw: bytes) -> msgspec.Struct:
         emu = self.emu
         if name == "info":
-            return {
-                "mode": self.mode,
-                "tick": emu.tick,
-                "crane_id": self.crane_id,
-                "command_timeout_s": self.command_timeout_s,
-                "command_timeouts": self.command_timeouts,
-                "bad_commands": self.bad_commands,
-                "step_s": emu.h,
-                "tick_s": emu.params.tick_s,
-            }
+            decode_request(raw, EmptyRequest)
+            return InfoReply(
+                mode=self.mode,
+                tick=emu.tick,
+                crane_id=self.crane_id,
+                command_timeout_s=self.command_timeout_s,
+                command_timeouts=self.command_timeouts,
+                bad_commands=self.bad_commands,
+                step_s=emu.h,
+                tick_s=emu.params.tick_s,
+            )
         if name == "step":
             if self.mode != "lockstep":
                 raise RequestError("step is only accepted in lockstep mode")
-            if "commands" in args:
-                cmds = args["commands"]
-                if not isinstance(cmds, list) or len(cmds) not in (4, 5):
-                    raise RequestError("'commands' must be a list of 4 or 5 numbers")
-                self._command = [float(c) for c in cmds] + [0.0] * (5 - len(cmds))
+            req = decode_request(raw, StepRequest)
+            if req.commands is not None:
+                cmds = list(req.commands)
+                self._command = cmds + [0.0] * (5 - len(cmds))
             return self._tick()
         if name == "reset":
+            req = decode_request(raw, ResetRequest)
             try:
                 emu.reset(
-                    pose=args.get("pose"),
-                    payload_mass=args.get("payload_mass"),
-                    wire_length=args.get("wire_length"),
-                    alpha=float(args.get("alpha", 0.0)),
-                    beta=float(args.get("beta", 0.0)),
-                    seed=args.get("seed"),
+                    pose=req.pose,
+                    payload_mass=req.payload_mass,
+                    wire_length=req.wire_length,
+                    alpha=req.alpha,
+                    beta=req.beta,
+                    seed=req.seed,
                 )
             except (ValueError, TypeError) as exc:
                 raise RequestError(f"reset refused: {exc}") from None
             self._command = [0.0] * 5
             self._latest_command.clear()
-            return {"tick": emu.tick}
+            return ResetReply(tick=emu.tick)
         if name == "fault":
-            return self._fault(args)
+            return self._fault(decode_fault(raw))
         if name == "shutdown":
+            decode_request(raw, EmptyRequest)
             self._stop.set()
-            return {"stopping": True}
-        raise RequestError(f"unknown request {name!r} (info, step, reset, fault, shutdown)")
+            return ShutdownReply(stopping=True)
+        raise RequestError(f"unknown request {name[:64]!r} (info, step, reset, fault, shutdown)")
 
-    def _fault(self, a: dict) -> dict:
-        kind = a.get("kind")
+    def _fault(self, f: msgspec.Struct) -> FaultReply:
         emu = self.emu
+        kind = f.__struct_config__.tag
+        actuator = getattr(f, "actuator", None)
+        if actuator is not None and actuator not in ACTUATORS:
+            raise RequestError(
+                f"fault {kind!r}: unknown actuator {actuator!r} (actuators: {', '.join(ACTUATORS)})"
+            )
         try:
-            if kind in ("sensor_freeze", "sensor_dropout"):
-                (emu.sensors.freeze if kind == "sensor_freeze" else emu.sensors.dropout)(
-                    a["channel"]
-                )
-            elif kind == "sensor_clear":
-                emu.sensors.clear(a.get("channel"))
-            elif kind in ("valve_stuck", "valve_free"):
-                emu.valve_stuck(a["actuator"], kind == "valve_stuck")
-            elif kind == "valve_slow":
-                emu.valve_slow(a["actuator"], float(a.get("factor", 5.0)))
-            elif kind in ("supply_loss", "supply_restore"):
-                emu.supply_loss(kind == "supply_loss")
-            elif kind == "payload_impulse":
-                emu.payload_impulse([float(v) for v in a["impulse"]])
-            elif kind == "wind_gust":
-                emu.wind_gust([float(v) for v in a["force"]], float(a["duration_s"]))
-            else:
-                raise RequestError(f"unknown fault kind {kind!r} (kinds: {', '.join(FAULT_KINDS)})")
-        except KeyError as exc:
-            raise RequestError(f"fault {kind!r} needs the argument {exc.args[0]!r}") from None
+            if isinstance(f, SensorFreeze):
+                emu.sensors.freeze(f.channel)
+            elif isinstance(f, SensorDropout):
+                emu.sensors.dropout(f.channel)
+            elif isinstance(f, SensorClear):
+                emu.sensors.clear(f.channel)
+            elif isinstance(f, ValveStuck | ValveFree):
+                emu.valve_stuck(f.actuator, isinstance(f, ValveStuck))
+            elif isinstance(f, ValveSlow):
+                emu.valve_slow(f.actuator, f.factor)
+            elif isinstance(f, SupplyLoss | SupplyRestore):
+                emu.supply_loss(isinstance(f, SupplyLoss))
+            elif isinstance(f, PayloadImpulse):
+                emu.payload_impulse(list(f.impulse))
+            elif isinstance(f, WindGust):
+                emu.wind_gust(list(f.force), f.duration_s)
+            else:  # a kind in the schema that this node does not apply
+                raise RequestError(f"fault kind {kind!r} is not implemented")
         except ValueError as exc:
             raise RequestError(f"fault {kind!r} refused: {exc}") from None
-        return {"applied": kind}
+        return FaultReply(applied=kind)
 
     # ---- the tick ----
-    def _tick(self) -> dict:
+    def _tick(self) -> StepReply:
         sample, truth = self.emu.step(self._command)
         self.seq += 1
-        s = sample_to_json(self.seq, sample)
-        t = truth_to_json(self.seq, sample.tick, truth)
-        self._pub_sensors.put(json.dumps(s))
-        self._pub_truth.put(json.dumps(t))
-        return {"sensors": s, "truth": t}
+        s = sensor_message(self.seq, sample)
+        t = truth_message(self.seq, sample.tick, truth)
+        self._pub_sensors.put(encode(s))
+        self._pub_truth.put(encode(t))
+        return StepReply(sensors=s, truth=t)
 
     def _take_command(self) -> None:
         now = time.monotonic_ns()
@@ -210,22 +243,27 @@ class EmulatorNode:
             self._command = [0.0] * 5  # the valves' own command timeout: neutral
 
     def _serve(self, queries) -> None:
+        """Answer each query: a reply, or an error reply naming what was wrong. Never raises:
+        a request the node did not foresee is answered as an internal error and counted."""
         for query in queries:
-            name = str(query.key_expr).rsplit("/", 1)[-1]
             try:
+                name = str(query.key_expr).rsplit("/", 1)[-1]
                 raw = query.payload.to_bytes() if query.payload is not None else b""
-                args: Any = json.loads(raw) if raw else {}
-                if not isinstance(args, dict):
-                    raise RequestError("the request payload must be a JSON object")
-                reply = self._handle(name, args)
-            except json.JSONDecodeError as exc:
-                query.reply_err(json.dumps({"error": f"malformed JSON: {exc}"}))
-            except RequestError as exc:
-                query.reply_err(json.dumps({"error": str(exc)}))
-            else:
-                query.reply(query.key_expr, json.dumps(reply))
+                try:
+                    reply = encode(self._handle(name, raw))
+                except (WireError, RequestError) as exc:
+                    query.reply_err(encode(ErrorReply(error=str(exc)[:2000])))
+                except Exception as exc:  # a bug must not take the crane's emulator down
+                    self.internal_errors += 1
+                    text = f"internal error: {type(exc).__name__}: {exc}"[:2000]
+                    query.reply_err(encode(ErrorReply(error=text)))
+                else:
+                    query.reply(query.key_expr, reply)
+            except Exception:  # the reply itself failed (the querier left): nothing to answer
+                self.internal_errors += 1
             finally:
-                query.drop()  # sends the final reply marker now, not when garbage-collected
+                with contextlib.suppress(Exception):
+                    query.drop()  # the final reply marker now, not when garbage-collected
 
     def run(self) -> None:
         """Open the session, serve until a shutdown request (or ``stop()``), close."""

@@ -12,13 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# the channel names are part of the wire contract; re-exported here for the emulator's modules
+from contracts.emulator import ACTUATORS, CHANNELS, PRESSURES, SPOOLS, STROKES
 from plant_emulator.kernel import njit
 
-ACTUATORS = ("slew", "main", "knuckle", "telescope")
-STROKES = ("main_stroke", "knuckle_stroke", "telescope_stroke")
-PRESSURES = tuple(f"p_{a}_{s}" for a in ACTUATORS for s in "ab")
-SPOOLS = tuple(f"spool_{a}" for a in ACTUATORS)
-CHANNELS = ("slew_angle", *STROKES, *PRESSURES, "imu_alpha", "imu_beta", "wire_length", *SPOOLS)
+__all__ = ["ACTUATORS", "CHANNELS", "PRESSURES", "SPOOLS", "STROKES", "SensorModel", "SensorSample"]
 _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
 
 

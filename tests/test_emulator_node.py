@@ -8,10 +8,12 @@ import time
 
 import pytest
 from conftest import free_port
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from config.bus import zenoh_config
 from plant_emulator.model import CraneEmulator
-from plant_emulator.node import sample_to_json, truth_to_json
+from plant_emulator.node import FAULT_KINDS, sample_to_json, truth_to_json
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -105,6 +107,17 @@ def test_sensor_publication_matches_the_step_reply(node):
         ("fault", {"kind": "sensor_freeze"}, "needs the argument 'channel'"),
         ("fault", {"kind": "sensor_freeze", "channel": "lidar"}, "unknown sensor channel 'lidar'"),
         ("launch", {}, "unknown request 'launch'"),
+        # these two used to end the node (TypeError out of the request handler)
+        ("fault", {"kind": "payload_impulse", "impulse": 5}, "at `$.impulse`"),
+        ("fault", {"kind": "wind_gust", "force": 1}, "at `$.force`"),
+        ("fault", {"kind": "wind_gust", "force": [1, 0, 0]}, "needs the argument 'duration_s'"),
+        ("fault", {"kind": "valve_stuck", "actuator": "rudder"}, "unknown actuator 'rudder'"),
+        ("fault", {"kind": "valve_slow", "actuator": "main", "factor": 0.5}, ">= 1.0"),
+        ("step", {"commands": [0, 0, 0, 0, 7]}, "numbers in -1..1"),
+        ("step", {"commands": [0, 0, 0, 0], "extra": 1}, "unknown field `extra`"),
+        ("reset", {"alpha": "x"}, "Expected `float`, got `str` - at `$.alpha`"),
+        ("reset", {"wire_length": 100.0}, "<= 60.0 - at `$.wire_length`"),
+        ("info", {"x": 1}, "unknown field `x`"),
     ],
 )
 def test_bad_requests_get_clear_error_replies(node, name, args, message):
@@ -124,6 +137,79 @@ def test_fault_injection_reaches_the_sensors(node):
     assert request(session, "fault", {"kind": "sensor_clear"})[0]
     _, reply = request(session, "step", {})
     assert reply["sensors"]["valid"]["imu_beta"] is True
+
+
+def test_malformed_valve_messages_are_counted_and_ignored(node):
+    session, proc = node
+    _, before = request(session, "info")
+    pub = session.declare_publisher("crane/t1/emulator/valves")
+    bad = [
+        b"not json",
+        b"{}",
+        b'{"seq": 1, "commands": "open"}',
+        b'{"seq": 2, "commands": [1, 1, 1]}',
+        b'{"seq": 3, "commands": [9, 0, 0, 0, 0]}',
+        b'{"seq": 4, "commands": [0, 0, 0, 0], "x": 1}',
+        b"[1, 2, 3]",
+    ]
+    for payload in bad:
+        pub.put(payload)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        _, info = request(session, "info")
+        if info["bad_commands"] - before["bad_commands"] == len(bad):
+            break
+        time.sleep(0.05)
+    assert info["bad_commands"] - before["bad_commands"] == len(bad)
+    assert proc.poll() is None
+    pub.undeclare()
+
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner),
+    max_leaves=8,
+)
+_fault_kinds = st.sampled_from([*FAULT_KINDS, "meteor"])
+_fault_args = st.fixed_dictionaries(
+    {"kind": _fault_kinds},
+    optional={
+        "channel": st.sampled_from(["main_stroke", "lidar"]) | _json,
+        "actuator": st.sampled_from(["main", "winch", "x"]) | _json,
+        "factor": st.floats() | _json,
+        "impulse": st.lists(st.floats(-100, 100), max_size=4) | _json,
+        "force": st.lists(st.floats(-100, 100), max_size=4) | _json,
+        "duration_s": st.floats() | _json,
+    },
+)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    name=st.sampled_from(["fault", "fault", "fault", "reset", "info", "step"]),
+    args=_fault_args | _json,
+)
+def test_random_queries_each_get_one_reply_and_the_node_lives(node, name, args):
+    """Hostile fault/reset/step queries: each gets exactly one reply, ok or an error that says
+    why, and the node keeps serving."""
+    session, proc = node
+    payload = json.dumps(args, allow_nan=True)  # NaN and Infinity too: not JSON, refused
+    replies = list(session.get(f"crane/t1/emulator/{name}", payload=payload, timeout=10.0))
+    assert len(replies) == 1 and proc.poll() is None
+    r = replies[0]
+    if r.ok is None:
+        assert json.loads(r.err.payload.to_bytes())["error"]
+
+
+def test_node_serves_after_the_hostile_queries(node):
+    session, proc = node
+    for kind in ("sensor_clear", "supply_restore"):
+        assert request(session, "fault", {"kind": kind})[0]
+    for a in ("slew", "main", "knuckle", "telescope"):
+        assert request(session, "fault", {"kind": "valve_free", "actuator": a})[0]
+    ok, reply = request(session, "step", {})
+    assert ok and all(reply["sensors"]["valid"].values())
+    assert proc.poll() is None
 
 
 def test_shutdown_request_stops_the_node(node):
