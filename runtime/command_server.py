@@ -3,22 +3,40 @@
 Queries (JSON payload, one reply each: ok with a message, or an error saying why; a refused
 command changes nothing): path_start {name} or {yaml, source}, path_stop, estop, reset,
 set_param {block, param, value}, status, paths. Publication: state, every tick. Liveliness
-token: alive. The README has the table. Queries are served on this module's own thread,
-which hands the command to the loop's slot and waits for the loop's answer; Zenoh's threads
-only enqueue.
+token: alive. The README has the table.
+
+Every payload is decoded against its schema in ``contracts.operator`` before anything acts
+on it, and every request is answered: a handler that fails for any reason answers with the
+reason and the server goes on. Path files are parsed and set_param values validated here, on
+the server's thread, so the loop only receives checked commands. The e-stop has its own
+queryable and thread, so no other request (a large path file, a command waiting on the loop)
+can delay it, and it e-stops whatever its payload holds. Zenoh's threads only enqueue.
+
+Both threads beat a heartbeat; ``problem()`` says when one has died or stopped beating, and
+the service turns that into a latched fault with the valves neutral: an e-stop path that can
+silently disappear is worse than none.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import queue
+import sys
 import threading
-from pathlib import Path
+import time
+from collections.abc import Callable
 
 from config import ConfigError
 from config.bus import key
+from contracts.operator import PathStart, RequestError, SetParam, decode_request
 from runtime.paths import load_path
 
-COMMAND_TIMEOUT_S = 2.0
+COMMAND_TIMEOUT_S = 2.0  # the loop takes a command at its next tick; this is generous
+ANSWER_TIMEOUT_S = 10.0  # once taken, the loop answers in the same tick
+HEARTBEAT_TIMEOUT_S = 5.0  # a server thread silent this long has stopped serving
+_BEAT_S = 0.1
+_QUEUE = 64  # pending requests; beyond that a request is answered "busy" at once
 
 
 class CommandServer:
@@ -27,84 +45,168 @@ class CommandServer:
 
         self.service = service
         self.base = key(crane_id, "runtime")
-        self._queryable = session.declare_queryable(f"{self.base}/*")
+        self.internal_errors = 0
+        self.last_internal_error = ""
+        self._requests: queue.Queue = queue.Queue(_QUEUE)
+        self._estops: queue.Queue = queue.Queue(_QUEUE)
+        self._stop = threading.Event()
+        self._beats = {"commands": time.monotonic(), "estop": time.monotonic()}
         self._pub = session.declare_publisher(
             f"{self.base}/state", congestion_control=zenoh.CongestionControl.DROP
         )
+        self._queryables = [
+            session.declare_queryable(f"{self.base}/estop", self._enqueue(self._estops)),
+            session.declare_queryable(f"{self.base}/*", self._enqueue(self._requests)),
+        ]
         self._token = session.liveliness().declare_token(f"{self.base}/alive")
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="commands", daemon=True)
-        self._thread.start()
+        self._threads = [
+            threading.Thread(
+                target=self._serve,
+                args=(name, q, handle),
+                name=name,
+                daemon=True,
+            )
+            for name, q, handle in (
+                ("estop", self._estops, self._serve_estop),
+                ("commands", self._requests, self._serve_request),
+            )
+        ]
+        for t in self._threads:
+            t.start()
 
     def publish(self, message: dict) -> None:
         self._pub.put(json.dumps(message))
 
-    def _serve(self) -> None:
-        while not self._stop.is_set():
+    # ---- supervision ----
+    def problem(self, now: float | None = None) -> str | None:
+        """Why the server no longer serves (a thread died or stopped beating), else None."""
+        if self._stop.is_set():
+            return None
+        now = time.monotonic() if now is None else now
+        for t in self._threads:
+            if not t.is_alive():
+                return f"command server: the {t.name} thread stopped"
+            if now - self._beats[t.name] > HEARTBEAT_TIMEOUT_S:
+                return f"command server: the {t.name} thread is not serving"
+        return None
+
+    # ---- threads ----
+    def _enqueue(self, q: queue.Queue) -> Callable:
+        def on_query(query) -> None:  # runs on a Zenoh thread: enqueue only
+            name = str(query.key_expr).rsplit("/", 1)[-1]
+            if q is self._requests and name == "estop":
+                return  # the estop queryable answers it
             try:
-                query = self._queryable.recv()
-            except Exception:  # the session closed under us: the service is stopping
-                return
+                q.put_nowait(query)
+            except queue.Full:
+                self._answer(query, False, {"error": "busy: too many pending requests"})
+
+        return on_query
+
+    def _serve(self, beat: str, q: queue.Queue, handle: Callable) -> None:
+        while not self._stop.is_set():
+            self._beats[beat] = time.monotonic()
+            try:
+                query = q.get(timeout=_BEAT_S)
+            except queue.Empty:
+                continue
             name = str(query.key_expr).rsplit("/", 1)[-1]
             try:
-                raw = query.payload.to_bytes() if query.payload is not None else b""
-                args = json.loads(raw) if raw else {}
-                if not isinstance(args, dict):
-                    raise ValueError("the request payload must be a JSON object")
-                ok, reply = self.handle(name, args)
-            except (ValueError, json.JSONDecodeError) as exc:
-                ok, reply = False, {"error": f"malformed request: {exc}"}
-            if ok:
-                query.reply(query.key_expr, json.dumps(reply))
-            else:
-                query.reply_err(json.dumps(reply))
-            query.drop()
+                ok, body = handle(name, _payload(query))
+            except Exception as exc:  # no request may take the server down
+                self.internal_errors += 1
+                self.last_internal_error = f"{name}: {type(exc).__name__}: {exc}"[:300]
+                print(f"command server: {self.last_internal_error}", file=sys.stderr)
+                ok, body = False, {"error": f"internal error handling {name!r}: {exc}"[:300]}
+            self._answer(query, ok, body)
 
-    def handle(self, name: str, args: dict) -> tuple[bool, dict]:
+    def _answer(self, query, ok: bool, body: dict) -> None:
+        try:
+            if ok:
+                query.reply(query.key_expr, json.dumps(body))
+            else:
+                query.reply_err(json.dumps(body))
+        except Exception:  # the querier gave up or the session is closing: nothing to answer
+            pass
+        finally:
+            with contextlib.suppress(Exception):
+                query.drop()
+
+    def _serve_estop(self, name: str, _payload: bytes) -> tuple[bool, dict]:
+        reply = self.service.loop.submit("estop")  # whatever the payload says
+        if not self._wait(reply, COMMAND_TIMEOUT_S, "estop"):
+            return False, {"error": "e-stop flagged but the loop did not confirm it in time"}
+        return True, {"message": reply.message, "state": self.service.loop.state.value}
+
+    def _serve_request(self, name: str, payload: bytes) -> tuple[bool, dict]:
         svc = self.service
+        try:
+            req = decode_request(name, payload)
+        except RequestError as exc:
+            return False, {"error": str(exc)}
         if name == "status":
             return True, svc.status()
         if name == "paths":
             return True, {"paths": svc.path_names()}
-        if name == "path_start":
+        args: dict = {}
+        prepared = None
+        if isinstance(req, PathStart):
             try:
-                args = {**args, **self._resolve_path(args)}
+                args = self._resolve_path(req)
             except (ConfigError, ValueError) as exc:
                 return False, {"error": str(exc)}
-        if name not in ("path_start", "path_stop", "estop", "reset", "set_param"):
-            return False, {"error": f"unknown request {name!r}"}
-        reply = svc.loop.submit(name, **args)
-        if not reply.wait(COMMAND_TIMEOUT_S):
-            return False, {
-                "error": f"the control loop did not take the command within {COMMAND_TIMEOUT_S} s"
-            }
-        body = {"message": reply.message, **reply.data, "state": svc.loop.state.value}
-        return (
-            (True, body) if reply.ok else (False, {"error": reply.message, "state": body["state"]})
-        )
+        elif isinstance(req, SetParam):
+            args = {"block": req.block, "param": req.param, "value": req.value}
+            try:
+                prepared = svc.loop.chain.prepare_parameter(req.block, req.param, req.value)
+            except ValueError as exc:
+                return False, {"error": f"refused: {exc}"}
+        loop = svc.loop
+        reply = loop.submit(name, prepared=prepared, **args)
+        if not self._wait(reply, COMMAND_TIMEOUT_S, "commands"):
+            if loop.withdraw(reply):  # never taken: it did not and will not take effect
+                return False, {
+                    "error": f"the control loop did not take the command within "
+                    f"{COMMAND_TIMEOUT_S:g} s; nothing changed",
+                    "state": loop.state.value,
+                }
+            if not self._wait(reply, ANSWER_TIMEOUT_S, "commands"):
+                return False, {"error": "the loop took the command but did not answer"}
+        body = {"message": reply.message, **reply.data, "state": loop.state.value}
+        return (True, body) if reply.ok else (False, {"error": reply.message, **body})
 
-    def _resolve_path(self, args: dict) -> dict:
+    def _wait(self, reply, timeout_s: float, beat: str) -> bool:
+        """Wait for the loop's answer, beating the heartbeat meanwhile."""
+        deadline = time.monotonic() + timeout_s
+        while not reply.wait(_BEAT_S):
+            self._beats[beat] = now = time.monotonic()
+            if now > deadline or self._stop.is_set():
+                return reply.done
+        return True
+
+    def _resolve_path(self, req: PathStart) -> dict:
         svc = self.service
-        axes = svc.axes
-        if "yaml" in args:
-            spec = load_path(
-                args.get("source", "<path>"), svc.cfg.crane, axes, text=str(args["yaml"])
-            )
-        elif "name" in args:
-            p = svc.paths_dir / f"{args['name']}.yaml"
-            if not p.exists():
-                known = ", ".join(svc.path_names()) or "none"
-                raise ValueError(f"unknown path {args['name']!r} (known: {known})")
-            spec = load_path(p, svc.cfg.crane, axes)
+        if req.yaml is not None:
+            spec = load_path(req.source, svc.cfg.crane, svc.axes, text=req.yaml)
         else:
-            raise ValueError("path_start needs 'name' or 'yaml'")
+            folder = svc.paths_dir.resolve()
+            p = (folder / f"{req.name}.yaml").resolve()
+            if p.parent != folder or not p.is_file():  # names resolve only inside the folder
+                known = ", ".join(svc.path_names()) or "none"
+                raise ValueError(f"unknown path {req.name!r} (known: {known})")
+            spec = load_path(p, svc.cfg.crane, svc.axes)
         start = svc.measured_positions()
         return {"points": spec.resolve(start), "speeds": spec.speeds, "name": spec.name}
 
     def close(self) -> None:
+        """Stop serving: undeclare, let the threads finish their request, join them."""
         self._stop.set()
-        self._token.undeclare()
+        for obj in (self._token, *self._queryables):
+            with contextlib.suppress(Exception):
+                obj.undeclare()
+        for t in self._threads:
+            t.join(timeout=2 * _BEAT_S + ANSWER_TIMEOUT_S)
 
 
-def path_names(folder: Path) -> list[str]:
-    return sorted(p.stem for p in folder.glob("*.yaml"))
+def _payload(query) -> bytes:
+    return query.payload.to_bytes() if query.payload is not None else b""

@@ -38,8 +38,7 @@ def _crane(*args: str, **kw) -> subprocess.CompletedProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    out = Path("runs/demo")
-    out.mkdir(parents=True, exist_ok=True)
+    runs = Path("runs/demo")  # each demo run records into a new folder; runs/demo/latest
     emu_ep = f"tcp/127.0.0.1:{_free_port()}"
     rt_ep = f"tcp/127.0.0.1:{_free_port()}"
     cli = ["--connect", rt_ep]
@@ -69,8 +68,8 @@ def main(argv: list[str] | None = None) -> int:
             emu_ep,
             "--listen",
             rt_ep,
-            "--out",
-            str(out),
+            "--runs",
+            str(runs),
         ],
         stdout=subprocess.DEVNULL,
     )
@@ -105,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             emu.wait(timeout=10)
         except subprocess.TimeoutExpired:
             emu.kill()
+    out = (runs / "latest").resolve()
     summary = json.loads((out / "summary.json").read_text())
     s = summary["actuators"]
     print(f"\nrun summary ({out}/summary.json, telemetry.csv; `crane plot {out}` draws it):")

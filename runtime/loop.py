@@ -4,6 +4,13 @@ The loop owns the chain; other threads reach it only through ``submit``, which p
 in a latest-value slot and returns a ``Reply`` that the loop fills at the next tick boundary.
 A command is validated before it changes anything: a refused command leaves the chain as it
 was. ``safe_state(reason)`` latches: from then on every output is neutral (0) until ``reset``.
+
+No input ends the loop: an exception anywhere in a tick (the HAL, a block, a command) latches
+the safe state with its reason and the valves get neutral in that tick. ``monitors`` are
+checks of what the loop depends on outside itself (the command server, the telemetry writer),
+polled every ``MONITOR_EVERY`` ticks; a problem latches the safe state, and a reset is refused
+while any problem persists. ``sent`` holds what the valves were last sent, which is what
+telemetry records.
 """
 
 from __future__ import annotations
@@ -19,7 +26,10 @@ from runtime.recorder import TickRecorder
 from runtime.rt import RtStep, apply_rt, format_report, restore_gc
 from runtime.scheduler import FixedPeriodScheduler
 from runtime.slot import LatestValueSlot, Reply
-from runtime.supervisor import apply_command, state_of
+from runtime.supervisor import State, apply_command, state_of
+
+MONITOR_EVERY = 10  # ticks between polls of the monitors (0.1 s at 10 ms)
+FAULT_HISTORY = 64  # faults kept for the summary; later ones are counted
 
 
 class LoopIO(Protocol):
@@ -30,11 +40,12 @@ class LoopIO(Protocol):
     def write_outputs(self, outputs: Sequence[float]) -> None: ...
 
 
-@dataclass
+@dataclass(eq=False)  # compared by identity: the slot removes exactly this one
 class Command:
     kind: str  # path_start | path_stop | set_param | reset
     args: dict = field(default_factory=dict)
     reply: Reply = field(default_factory=Reply)
+    prepared: Callable[[], None] | None = None  # a set_param validated off the loop
 
 
 class ControlLoop:
@@ -68,6 +79,9 @@ class ControlLoop:
         self.path_node = nodes[0] if nodes else None
         self.path: TrapezoidalPathGenerator | None = nodes[0].block if nodes else None
         self.fault: str | None = None
+        self.fault_history: list[dict] = []
+        self.faults_total = 0
+        self.monitors: list[Callable[[], str | None]] = []
         self.estopped = False
         self._estop_request = False
         self.path_name = ""
@@ -75,58 +89,88 @@ class ControlLoop:
         if hasattr(io, "on_fault"):
             io.on_fault = self.safe_state
         self._neutral = [0.0] * len(cfg.outputs)
+        self.sent: Sequence[float] = self._neutral
 
     # ---- from other threads ----
-    def submit(self, kind: str, **args: Any) -> Reply:
-        cmd = Command(kind, args)
+    def submit(self, kind: str, prepared: Callable[[], None] | None = None, **args: Any) -> Reply:
+        cmd = Command(kind, args, prepared=prepared)
         if kind == "estop":  # a flag, not the slot: nothing can supersede it
-            self._estop_request = True
             self._estop_replies.append(cmd.reply)
+            self._estop_request = True
             return cmd.reply
         self.slot.put(cmd)
         return cmd.reply
 
+    def withdraw(self, reply: Reply) -> bool:
+        """Take back a command the loop has not taken yet; True if it was still pending."""
+        return self.slot.withdraw(lambda c: c.reply is reply)
+
     @property
-    def state(self):
+    def state(self) -> State:
         return state_of(self)
+
+    def problem(self) -> str | None:
+        """The first problem a monitor reports now, else None."""
+        for check in self.monitors:
+            why = check()
+            if why is not None:
+                return why
+        return None
 
     def estop(self) -> None:
         """Latched emergency stop: every valve neutral now, the path forgotten."""
         self.estopped = True
         if self.path is not None:
             self.path.reset()
-        hal_safe = getattr(self.io, "safe_state", None)
-        if hal_safe is not None:
-            hal_safe()
-        else:
-            self.io.write_outputs(self._neutral)
+        self._neutralise()
 
     # ---- safety ----
     def safe_state(self, reason: str) -> None:
         """Latch the fault: valves neutral from now on, the path forgotten."""
         if self.fault is None:
             self.fault = reason
+            self.faults_total += 1
+            if len(self.fault_history) < FAULT_HISTORY:
+                self.fault_history.append({"tick": self.k, "reason": reason})
             if self._on_safe_state is not None:
                 self._on_safe_state(reason)
         if self.path is not None:
             self.path.reset()
+        self._neutralise()
+
+    def _neutralise(self) -> None:
         hal_safe = getattr(self.io, "safe_state", None)
-        if hal_safe is not None:
-            hal_safe()  # the HAL puts every valve to neutral now (and disables it)
-        else:
-            self.io.write_outputs(self._neutral)
+        try:
+            if hal_safe is not None:
+                hal_safe()  # the HAL puts every valve to neutral now (and disables it)
+            else:
+                self.io.write_outputs(self._neutral)
+        except Exception as exc:  # the HAL itself failed: the valves' watchdogs take over
+            if self.fault is None:
+                self.fault = f"HAL safe state failed: {exc}"
+        self.sent = self._neutral
 
     # ---- the tick ----
     def tick(self, k: int) -> None:
         self.k = k
+        try:
+            self._tick(k)
+        except Exception as exc:  # nothing a tick meets may end the loop: neutral, latched
+            self.safe_state(f"internal error in tick {k}: {type(exc).__name__}: {exc}"[:300])
+            self._answer_estops()
+
+    def _tick(self, k: int) -> None:
         inputs = self.io.read_inputs()
         if self._estop_request:
             self._estop_request = False
             self.estop()
             if self.recorder is not None:
                 self.recorder.command(k, "estop", {}, True)
-            while self._estop_replies:
-                self._estop_replies.pop().set(True, "e-stop: all valves neutral, latched")
+            self._answer_estops()
+        if k % MONITOR_EVERY == 0 and self.monitors:
+            why = self.problem()
+            if why is not None:
+                self.safe_state(why)
         cmd = self.slot.take()
         if cmd is not None:
             self._apply(cmd, inputs)
@@ -134,8 +178,16 @@ class ControlLoop:
         if self.fault is not None or self.estopped:
             outputs = self._neutral
         self.io.write_outputs(outputs)
+        self.sent = outputs
         if self.recorder is not None:
             self.recorder.record(k, inputs, outputs)
+
+    def _answer_estops(self) -> None:
+        if self._estop_request:  # e.g. the tick failed before it took the flag
+            self._estop_request = False
+            self.estop()
+        while self._estop_replies:
+            self._estop_replies.pop().set(True, "e-stop: all valves neutral, latched")
 
     def run(self, max_ticks: int | None = None) -> None:
         self.scheduler.run(self.tick, max_ticks)
@@ -154,7 +206,10 @@ class ControlLoop:
         return steps
 
     def _apply(self, cmd: Command, inputs: Sequence[float]) -> None:
-        ok, message, data = apply_command(self, cmd.kind, cmd.args, inputs)
+        try:
+            ok, message, data = apply_command(self, cmd, inputs)
+        except Exception as exc:  # a command that fails changes nothing and is answered
+            ok, message, data = False, f"refused: {type(exc).__name__}: {exc}"[:300], {}
         if self.recorder is not None:
             self.recorder.command(self.k, cmd.kind, cmd.args, ok)
         cmd.reply.set(ok, message, data)

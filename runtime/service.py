@@ -2,9 +2,11 @@
 
 A run config (config/run/*.yaml) names the controller chain, the crane id, the clock
 (realtime or simulated) and the HAL backend. With ``--path`` the service starts that path at
-once; with ``--exit-when-done`` it stops when the path has finished and settled, and
-``--summary`` writes the tracking figures as JSON. SIGINT/SIGTERM put the valves in neutral and
-close the HAL before exiting.
+once; with ``--exit-when-done`` it stops when the path has finished and settled. Each run
+records into a folder of its own: ``--runs ROOT`` makes a new one per run (ROOT/latest points
+at it), ``--out DIR`` names it and refuses one that already holds a run, so a restart never
+overwrites the evidence of the run before. SIGINT/SIGTERM put the valves in neutral and close
+the HAL before exiting; so does any error, and the valves come first.
 """
 
 from __future__ import annotations
@@ -12,21 +14,33 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
+import time
+import traceback
 from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError
 from io_drivers.base import HalError
 from io_drivers.factory import make_hal
-from io_drivers.sim import SimHal
 from runtime.clock import MonotonicClock, SimulatedClock
 from runtime.hal_io import HalIO
 from runtime.loop import ControlLoop
 from runtime.paths import load_path
 from runtime.rt import apply_rt, format_report, restore_gc
 from runtime.run_config import RunConfig, load_run_config
-from runtime.telemetry import BASE_COLUMNS, STATE_CODES, Telemetry
+from runtime.supervisor import State
+from runtime.telemetry import (
+    BASE_COLUMNS,
+    STATE_CODES,
+    Telemetry,
+    create_exclusive,
+    create_truncating,
+)
+
+RUN_FILES = ("telemetry.csv", "summary.json")
+DONE_STATES = (State.IDLE, State.FAULT, State.ESTOP)
 
 
 class TrackingStats:
@@ -41,7 +55,8 @@ class TrackingStats:
         self.peak_u = [0.0] * n
         self.n = 0
 
-    def add(self, s) -> None:
+    def add(self, s, sent) -> None:
+        """``s`` the chain's signals, ``sent`` what the valves got (indexed by ``idx_u``)."""
         self.n += 1
         for i, (r, x, u) in enumerate(self._idx):
             e = s[r] - s[x]
@@ -49,7 +64,7 @@ class TrackingStats:
             if ae > self.max_e[i]:
                 self.max_e[i] = ae
             self.sum_e2[i] += e * e
-            au = -s[u] if s[u] < 0 else s[u]
+            au = -sent[u] if sent[u] < 0 else sent[u]
             if au > self.peak_u[i]:
                 self.peak_u[i] = au
 
@@ -75,7 +90,10 @@ class RuntimeService:
         zenoh_session=None,
         lockstep_telemetry: bool = False,
         paths_dir: Path | None = None,
+        overwrite: bool = False,
     ) -> None:
+        """``overwrite``: replace a telemetry.csv in ``out_dir`` (simulations, which reproduce
+        bit for bit); otherwise an existing recording is never opened."""
         self.rc = rc
         self.cfg = cfg = rc.controller
         self.hal = make_hal(rc.hal, rc.crane_id, cfg.ts)
@@ -87,50 +105,66 @@ class RuntimeService:
         chain = self.loop.chain
         self._signals = sorted(chain.signal_index, key=chain.signal_index.get)
         self._extra = [c for c in ("imu_alpha", "imu_beta") if c in self.hal.channels]
-        self._truth = isinstance(self.hal, SimHal)
+        self._truth = getattr(self.hal, "truth", None) is not None  # the sim backend
         truth_cols = (
             ["alpha_true", "beta_true", "tip_x", "tip_y", "tip_z", "energy_j"]
             if self._truth
             else []
         )
         columns = list(BASE_COLUMNS) + self._signals + self._extra + truth_cols
+        path_name = self.loop.path_node.name if self.loop.path_node else "path"
         self.stats = TrackingStats(
             self.axes,
-            [chain.signal_index[f"path.x_ref_{a}"] for a in self.axes],
+            [chain.signal_index[f"{path_name}.x_ref_{a}"] for a in self.axes],
             [chain.signal_index[f"x_{a}"] for a in self.axes],
-            [chain.signal_index[f"u_{a}"] for a in self.axes],
+            [cfg.outputs.index(f"u_{a}") for a in self.axes],
         )
+        self._base = len(BASE_COLUMNS)
+        self._n_sig = len(self._signals)
+        # telemetry records what the valves were sent, not the chain's outputs (in ESTOP and
+        # FAULT these differ): the row columns of the output signals, in output order
+        self._sent_cols = [self._base + chain.signal_index[o] for o in cfg.outputs]
+        self._live = [
+            (name.removeprefix(f"{path_name}."), self._base + i)
+            for i, name in enumerate(self._signals)
+            if name.startswith(("x_", "u_", f"{path_name}.x_ref_"))
+        ]
         self._swing = [0.0, 0.0, 0]
+        self.close_errors: list[str] = []
         self.server = None
         if zenoh_session is not None:
             from runtime.command_server import CommandServer
 
             self.server = CommandServer(zenoh_session, rc.crane_id, self)
+            self.loop.monitors.append(self.server.problem)
         self.telemetry = Telemetry(
             columns,
             out_dir / "telemetry.csv" if out_dir else None,
             publish=self._publish if self.server else None,
             block_when_full=lockstep_telemetry,
+            open_file=create_truncating if overwrite else create_exclusive,
         )
-        self._n_sig = len(self._signals)
-        self._base = len(BASE_COLUMNS)
+        self.loop.monitors.append(self.telemetry.problem)
 
     # ---- the tick ----
     def tick(self, k: int) -> None:
         loop = self.loop
         loop.tick(k)
         s = loop.chain.signals
-        self.stats.add(s)
+        sent = loop.sent
+        self.stats.add(s, sent)
         row = self.telemetry.row()
         if row is not None:
             timing = loop.scheduler.timing
             row[0] = k
             row[1] = k * self.cfg.ts
-            row[2] = STATE_CODES[loop.state.value]
+            row[2] = STATE_CODES[loop.state]
             row[3] = loop.path.progress if loop.path else 0.0
             row[4] = timing.last_lateness_ns / 1e3
             b = self._base
             row[b : b + self._n_sig] = s
+            for j, u in zip(self._sent_cols, sent, strict=True):
+                row[j] = u
             j = b + self._n_sig
             r = self.io.reading
             for ch in self._extra:
@@ -148,13 +182,11 @@ class RuntimeService:
         msg = {
             "tick": int(row[0]),
             "t": float(row[1]),
-            "state": self.loop.state.value,
+            "state": list(State)[int(row[2])].value,
             "progress": float(row[3]),
         }
-        b = self._base
-        for i, name in enumerate(self._signals):
-            if name.startswith(("x_", "u_", "path.x_ref_")):
-                msg[name.removeprefix("path.")] = float(row[b + i])
+        for name, j in self._live:
+            msg[name] = float(row[j])
         self.server.publish(msg)
 
     def start_path(self, spec):
@@ -175,24 +207,37 @@ class RuntimeService:
     def path_names(self) -> list[str]:
         return sorted(p.stem for p in self.paths_dir.glob("*.yaml"))
 
+    def _telemetry_status(self) -> dict:
+        t = self.telemetry
+        return {
+            "written": t.written,
+            "synced": t.synced,
+            "dropped": t.dropped,
+            "error": t.error,
+        }
+
     def status(self) -> dict:
         loop = self.loop
         path = loop.path
         timing = loop.scheduler.timing.summary()
-        return {
+        out = {
             "state": loop.state.value,
-            "path": loop.path_name if path is not None and path.state.value != "idle" else "",
+            "path": loop.path_name if path is not None and loop.state is State.RUNNING else "",
             "progress": path.progress if path else 0.0,
             "remaining_s": path.remaining_s if path else 0.0,
             "fault": loop.fault,
+            "faults_total": loop.faults_total,
             "positions": dict(zip(self.axes, self.measured_positions(), strict=True)),
             "hal_faults": list(self.hal.faults),
             "timing": {
                 k: timing[k] for k in ("ticks", "overruns", "missed_periods", "max_lateness_us")
             }
             | {"exec_p99_us": timing["exec"]["p99_us"]},
-            "telemetry": {"written": self.telemetry.written, "dropped": self.telemetry.dropped},
+            "telemetry": self._telemetry_status(),
         }
+        if self.server is not None:
+            out["command_errors"] = self.server.internal_errors
+        return out
 
     def summary(self) -> dict:
         timing = self.loop.scheduler.timing
@@ -200,11 +245,15 @@ class RuntimeService:
             "duration_s": timing.ticks * self.cfg.ts,
             "overruns": timing.overruns,
             "fault": self.loop.fault,
+            "faults": list(self.loop.fault_history),  # every fault of the run, reset or not
+            "faults_total": self.loop.faults_total,
             "state": self.loop.state.value,
             "actuators": self.stats.summary(),
             "timing": timing.summary(),
-            "telemetry": {"written": self.telemetry.written, "dropped": self.telemetry.dropped},
+            "telemetry": self._telemetry_status(),
         }
+        if self.close_errors:
+            out["close_errors"] = list(self.close_errors)
         if self._truth and self._swing[2]:
             n = self._swing[2]
             out["payload"] = {
@@ -216,13 +265,80 @@ class RuntimeService:
             out["hal"] = self.hal.counters()
         return out
 
-    def close(self) -> None:
-        self.loop.chain.save_states()  # a trained crane starts trained
-        self.telemetry.close()
+    def close(self) -> list[str]:
+        """Valves neutral first; then each later step on its own, so none can skip another.
+
+        Returns (and keeps in ``close_errors``) what failed, for the summary.
+        """
+        steps = [("safe state", self.hal.safe_state)]
+        steps += [("saving learned states", self.loop.chain.save_states)]
+        steps += [("telemetry", self.telemetry.close)]
         if self.server is not None:
-            self.server.close()
-        self.hal.safe_state()
-        self.hal.close()
+            steps += [("command server", self.server.close)]
+        steps += [("HAL close", self.hal.close)]
+        for name, step in steps:
+            try:
+                step()
+            except Exception as exc:
+                self.close_errors.append(f"{name}: {type(exc).__name__}: {exc}"[:300])
+        return self.close_errors
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"expected finite seconds >= 0, got {text!r}")
+    return v
+
+
+def run_folder(out: str | None, runs: str | None) -> Path | None:
+    """The folder this run records into: new under ``runs``, or ``out`` if it holds no run.
+
+    Raises ValueError with the reason (the caller prints it and exits 1).
+    """
+    if out is not None and runs is not None:
+        raise ValueError("give --out or --runs, not both")
+    if out is None and runs is None:
+        return None
+    try:
+        if runs is not None:
+            if not runs.strip():
+                raise ValueError("--runs needs a folder name")
+            root = Path(runs)
+            root.mkdir(parents=True, exist_ok=True)
+            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+            folder = root / f"{stamp}-{os.getpid()}"
+            n = 0
+            while True:  # a folder of its own, never one that exists
+                try:
+                    (folder if n == 0 else Path(f"{folder}-{n}")).mkdir()
+                    break
+                except FileExistsError:
+                    n += 1
+            folder = folder if n == 0 else Path(f"{folder}-{n}")
+            latest = root / "latest"
+            tmp = root / f".latest-{os.getpid()}"
+            tmp.unlink(missing_ok=True)
+            tmp.symlink_to(folder.name)
+            os.replace(tmp, latest)  # atomic: latest always names a whole run folder
+            return folder
+        if not out.strip():
+            raise ValueError("--out needs a folder name")
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        held = [f for f in RUN_FILES if (folder / f).exists()]
+        if held:
+            raise ValueError(
+                f"{folder} already holds a run ({', '.join(held)}): never overwritten; "
+                "name a new folder, or use --runs ROOT for a new folder per run"
+            )
+        return folder
+    except OSError as exc:
+        raise ValueError(f"cannot create the run folder: {exc.strerror or exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,10 +346,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", required=True, help="run config (config/run/*.yaml)")
     ap.add_argument("--path", help="path file to start at once")
     ap.add_argument("--exit-when-done", action="store_true", help="stop when the path has finished")
-    ap.add_argument("--settle", type=float, default=2.0, help="s to keep running after the path")
-    ap.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
-    ap.add_argument("--summary", help="write the run summary (JSON) here")
-    ap.add_argument("--out", help="folder for telemetry.csv and summary.json")
+    ap.add_argument(
+        "--settle", type=positive_seconds, default=2.0, help="s to keep running after the path"
+    )
+    ap.add_argument(
+        "--max-seconds", type=positive_seconds, default=None, help="stop after this long"
+    )
+    ap.add_argument("--summary", help="also write the run summary (JSON) to this file")
+    ap.add_argument("--out", help="run folder for telemetry.csv and summary.json (a new one)")
+    ap.add_argument("--runs", help="folder of run folders: each run makes a new one (ROOT/latest)")
     ap.add_argument(
         "--listen", action="append", default=[], help="Zenoh endpoint for operator commands"
     )
@@ -254,6 +375,11 @@ def main(argv: list[str] | None = None) -> int:
             print("crane run: --emulator needs the zenoh HAL backend", file=sys.stderr)
             return 2
         rc.hal.data["zenoh"] = {**rc.hal.data.get("zenoh", {}), "connect": args.emulator}
+    try:
+        out = run_folder(args.out, args.runs)
+    except ValueError as exc:
+        print(f"crane run: {exc}", file=sys.stderr)
+        return 1
     session = None
     if not args.no_commands:
         import zenoh
@@ -261,25 +387,36 @@ def main(argv: list[str] | None = None) -> int:
         from config.bus import zenoh_config
 
         listen = args.listen or rc.zenoh_listen
-        session = zenoh.open(zenoh_config(listen=listen, extra=rc.zenoh_extra))
-    out = Path(args.out) if args.out else None
+        try:
+            session = zenoh.open(zenoh_config(listen=listen, extra=rc.zenoh_extra))
+        except Exception as exc:  # a bad endpoint, a port in use
+            print(f"crane run: cannot open the Zenoh session on {listen}: {exc}", file=sys.stderr)
+            return 1
+    try:
+        return _serve(args, rc, out, session)
+    finally:
+        if session is not None:
+            try:
+                session.close()
+            except Exception as exc:
+                print(f"crane run: closing the Zenoh session: {exc}", file=sys.stderr)
+
+
+def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
+    cfg = rc.controller
     try:
         svc = RuntimeService(rc, out, session)
-    except (ConfigError, HalError) as exc:
+    except (ConfigError, HalError, ValueError) as exc:
         print(f"crane run: {exc}", file=sys.stderr)
-        if session is not None:
-            session.close()
         return 1
-    cfg = rc.controller
-    reply = None
-    if args.path:
-        try:
-            spec = load_path(args.path, cfg.crane, svc.axes)
-        except ConfigError as exc:
-            print(f"crane run: {exc}", file=sys.stderr)
-            svc.close()
-            return 1
-        reply = svc.start_path(spec)
+    try:
+        spec = load_path(args.path, cfg.crane, svc.axes) if args.path else None
+        svc.telemetry.start()
+    except (ConfigError, OSError) as exc:
+        print(f"crane run: {exc}", file=sys.stderr)
+        svc.close()
+        return 1
+    reply = svc.start_path(spec) if spec is not None else None
     settle = [math.ceil(args.settle / cfg.ts)]
     stop = [False]
 
@@ -294,40 +431,60 @@ def main(argv: list[str] | None = None) -> int:
         if reply is not None and k == 0 and not reply.ok:
             print(f"crane run: path refused: {reply.message}", file=sys.stderr)
             return False
-        if args.exit_when_done and svc.loop.state.value in ("IDLE", "FAULT", "ESTOP") and k > 0:
+        if args.exit_when_done and svc.loop.state in DONE_STATES and k > 0:
             settle[0] -= 1
             if settle[0] <= 0 or svc.loop.fault is not None:
                 return False
         return not stop[0]
 
-    svc.telemetry.start()
     steps = apply_rt(cfg.rt) if rc.clock == "realtime" else []
     if steps:
         print("RT set-up: " + format_report(steps), flush=True)
     print(
         f"crane run: {cfg.name} on {rc.hal.string('backend')}, "
-        f"commands on crane/{rc.crane_id}/runtime/*",
+        f"commands on crane/{rc.crane_id}/runtime/*" + (f", recording into {out}" if out else ""),
         flush=True,
     )
-    max_ticks = math.ceil(args.max_seconds / cfg.ts) if args.max_seconds else None
+    max_ticks = math.ceil(args.max_seconds / cfg.ts) if args.max_seconds is not None else None
+    crashed = None
     try:
         svc.loop.scheduler.run(tick, max_ticks)
+    except BaseException as exc:  # the loop guards its ticks; this is the last line
+        crashed = f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, KeyboardInterrupt):
+            traceback.print_exc()
     finally:
-        restore_gc()
+        leave_rt()
         svc.close()
-        summary = svc.summary()
-        if session is not None:
-            session.close()
+    summary = svc.summary()
+    if crashed:
+        summary["crashed"] = crashed
     text = json.dumps(summary, indent=2)
-    if args.summary:
-        Path(args.summary).write_text(text)
-    if out:
-        (out / "summary.json").write_text(text)
+    files = ([Path(args.summary)] if args.summary else []) + ([out / "summary.json"] if out else [])
+    for f in files:
+        try:
+            f.write_text(text)
+        except OSError as exc:
+            print(f"crane run: cannot write {f}: {exc.strerror or exc}", file=sys.stderr)
     print(
         json.dumps(
             {k: summary[k] for k in ("duration_s", "overruns", "fault", "actuators")}, indent=2
         )
     )
-    if reply is not None and not reply.ok:
+    if crashed or (reply is not None and not reply.ok):
         return 1
     return 0 if summary["fault"] is None else 1
+
+
+def leave_rt() -> None:
+    """Back to normal scheduling and garbage collection before the teardown.
+
+    Tearing down the Zenoh session and the threads under SCHED_FIFO aborted the process in
+    about half the runs; the shutdown has no deadline to meet, so it runs at normal priority.
+    """
+    restore_gc()
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass

@@ -19,7 +19,8 @@ from io_drivers.base import HalError
 from runtime.chain import load_controller
 from runtime.paths import load_path
 from runtime.run_config import RunConfig
-from runtime.service import RuntimeService
+from runtime.service import RuntimeService, positive_seconds
+from runtime.supervisor import State
 
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
@@ -31,14 +32,29 @@ def controller_file(name: str) -> Path:
     return CONFIG_DIR / "controllers" / f"{name}.yaml"
 
 
+MAX_SIM_S = 3600.0  # a path still running after this is reported, never passed
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crane sim", description=__doc__.splitlines()[0])
     ap.add_argument("path", help="path YAML file")
     ap.add_argument("--out", required=True, help="folder for telemetry.csv and summary.json")
     ap.add_argument("--controller", default="path_p_ff", help="controller name or YAML file")
-    ap.add_argument("--payload-mass", type=float, default=62.5, help="kg (default 62.5)")
-    ap.add_argument("--wire-length", type=float, default=2.0, help="m (default 2.0)")
-    ap.add_argument("--settle", type=float, default=2.0, help="s simulated after the path ends")
+    ap.add_argument("--payload-mass", type=_finite, default=62.5, help="kg (default 62.5)")
+    ap.add_argument("--wire-length", type=_finite, default=2.0, help="m (default 2.0)")
+    ap.add_argument(
+        "--settle", type=positive_seconds, default=2.0, help="s simulated after the path ends"
+    )
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
@@ -57,10 +73,16 @@ def main(argv: list[str] | None = None) -> int:
             "hal",
         )
         rc = RunConfig("crane sim", cfg, "sim", "simulated", hal, [], {})
-        svc = RuntimeService(rc, Path(args.out), lockstep_telemetry=True)
+        if not args.out.strip():
+            raise ValueError("--out needs a folder name")
+        svc = RuntimeService(rc, Path(args.out), lockstep_telemetry=True, overwrite=True)
         spec = load_path(args.path, cfg.crane, svc.axes)
+        svc.telemetry.start()
     except (ConfigError, HalError, ValueError) as exc:
         print(f"crane sim: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"crane sim: cannot record into {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     reply = svc.start_path(spec)
     settle = [math.ceil(args.settle / cfg.ts)]
@@ -79,14 +101,13 @@ def main(argv: list[str] | None = None) -> int:
                 end="",
                 file=sys.stderr,
             )
-        if svc.loop.state.value != "RUNNING" and k > 0:
+        if svc.loop.state is not State.RUNNING and k > 0:
             settle[0] -= 1
             return settle[0] > 0 and svc.loop.fault is None
         return True
 
-    svc.telemetry.start()
     try:
-        svc.loop.scheduler.run(tick, math.ceil(3600 / cfg.ts))
+        svc.loop.scheduler.run(tick, math.ceil(MAX_SIM_S / cfg.ts))
     finally:
         svc.close()
     if show:
@@ -98,7 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     summary["path"] = spec.name
     summary["controller"] = cfg.name
     summary["wall_s"] = time.perf_counter() - t0
-    Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2))
+    unfinished = svc.loop.state is State.RUNNING
+    try:
+        Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2))
+    except OSError as exc:
+        print(f"crane sim: cannot write summary.json: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(summary))
     else:
@@ -120,4 +146,10 @@ def main(argv: list[str] | None = None) -> int:
             f"energy drawn {summary['energy_j'] / 1e3:.1f} kJ, overruns {summary['overruns']}, "
             f"telemetry {summary['telemetry']['written']} rows -> {args.out}"
         )
-    return 0 if summary["fault"] is None else 1
+    if summary["fault"] is not None:
+        print(f"crane sim: fault: {summary['fault']}", file=sys.stderr)
+        return 1
+    if unfinished:
+        print(f"crane sim: the path had not finished after {MAX_SIM_S:g} s", file=sys.stderr)
+        return 1
+    return 0

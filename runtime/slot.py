@@ -27,6 +27,21 @@ class LatestValueSlot:
         if old is not None and self._on_superseded is not None:
             self._on_superseded(old)
 
+    def withdraw(self, match: Callable[[Any], bool]) -> bool:
+        """Remove the pending item if ``match`` says it is the one; False if already taken."""
+        with self._put_lock:  # no writer can append meanwhile; the loop may still take it
+            try:
+                item = self._box[0]
+            except IndexError:
+                return False
+            if not match(item):
+                return False
+            try:
+                self._box.remove(item)
+            except ValueError:  # the loop took it between the look and the removal
+                return False
+            return True
+
     def take(self) -> Any:
         try:
             return self._box.popleft()

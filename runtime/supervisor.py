@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from enum import Enum
 
-from control_blocks.path_generator import PathError
+from control_blocks.path_generator import PathError, PathState
 
 
 class State(Enum):
@@ -45,15 +45,16 @@ def state_of(loop) -> State:
     if loop.fault is not None:
         return State.FAULT
     path = loop.path
-    if path is not None and path.state.value == "running":
+    if path is not None and path.state is PathState.RUNNING:
         return State.RUNNING
-    if path is not None and path.state.value == "stopping":
+    if path is not None and path.state is PathState.STOPPING:
         return State.STOPPING
     return State.IDLE
 
 
-def apply_command(loop, kind: str, args: dict, inputs: Sequence[float]) -> tuple[bool, str, dict]:
+def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
     """Validate and apply one command at a tick boundary; nothing changes when it is refused."""
+    kind, args = cmd.kind, cmd.args
     if kind not in COMMANDS:
         return False, f"refused: unknown command {kind!r} (commands: {', '.join(COMMANDS)})", {}
     state = state_of(loop)
@@ -76,6 +77,10 @@ def apply_command(loop, kind: str, args: dict, inputs: Sequence[float]) -> tuple
         io_reset = getattr(loop.io, "reset", None)
         if io_reset is not None:
             io_reset()
+        why = _persisting_cause(loop)
+        if why is not None:  # a reset that cannot clear the cause changes nothing
+            loop.safe_state(why)
+            return False, f"refused: reset cannot clear the cause, which persists: {why}", {}
         loop.fault = None
         loop.estopped = False
         loop.scheduler.safe_state_reason = None
@@ -101,11 +106,20 @@ def apply_command(loop, kind: str, args: dict, inputs: Sequence[float]) -> tuple
     if kind == "path_stop":
         path.stop()
         return True, "stopping along the ramps", {"stop_s": path.remaining_s}
-    try:  # set_param
-        apply = loop.chain.prepare_parameter(args["block"], args["param"], args["value"])
-    except KeyError as exc:
-        return False, f"refused: set_param needs {exc.args[0]!r}", {}
-    except ValueError as exc:
-        return False, f"refused: {exc}", {}
+    apply = cmd.prepared  # validated on the server's thread, off the loop
+    if apply is None:  # in-process callers and replay
+        try:
+            apply = loop.chain.prepare_parameter(args["block"], args["param"], args["value"])
+        except KeyError as exc:
+            return False, f"refused: set_param needs {exc.args[0]!r}", {}
+        except ValueError as exc:
+            return False, f"refused: {exc}", {}
     apply()
     return True, f"{args['block']}.{args['param']} = {args['value']!r}", {}
+
+
+def _persisting_cause(loop) -> str | None:
+    """What would fault the loop again at once: a HAL or sensor problem, or a monitor's."""
+    check = getattr(loop.io, "check", None)
+    why = check() if check is not None else None
+    return why if why is not None else loop.problem()

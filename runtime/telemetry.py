@@ -13,6 +13,8 @@ Format: CSV with one header line, one row per tick, SI units; ``state`` is 0 IDL
 
 from __future__ import annotations
 
+import io
+import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -20,8 +22,22 @@ from pathlib import Path
 
 import numpy as np
 
-STATE_CODES = {"IDLE": 0, "RUNNING": 1, "STOPPING": 2, "FAULT": 3, "ESTOP": 4}
+from runtime.supervisor import State
+
+STATE_CODES = {s: i for i, s in enumerate(State)}  # 0 IDLE .. 4 ESTOP, as documented
 BASE_COLUMNS = ("tick", "t", "state", "progress", "lateness_us")
+SYNC_EVERY_S = 1.0  # rows reach the disk itself (fsync) at most this long after the tick
+BLOCK_TIMEOUT_S = 5.0  # lockstep: how long the loop waits for a writer that makes no progress
+
+
+def create_exclusive(path: Path) -> int:
+    """A new file for writing; an existing file is never opened, so never overwritten."""
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+
+
+def create_truncating(path: Path) -> int:
+    """A file for writing, emptied if it exists (for simulations, which can be rerun)."""
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
 
 
 class Telemetry:
@@ -32,6 +48,7 @@ class Telemetry:
         capacity: int = 8192,
         publish: Callable[[np.ndarray], None] | None = None,
         block_when_full: bool = False,
+        open_file: Callable[[Path], int] = create_exclusive,
     ) -> None:
         self.columns = tuple(columns)
         self._ring = np.zeros((capacity, len(self.columns)))
@@ -39,34 +56,70 @@ class Telemetry:
         self._head = 0  # rows written by the loop
         self._tail = 0  # rows taken by the writer
         self.dropped = 0
-        self.written = 0
+        self.written = 0  # rows in the file (handed to the kernel: they survive a crash)
+        self.synced = 0  # rows on the disk itself (fsync)
+        self.publish_errors = 0
+        self.error: str | None = None  # set while the file cannot be written
         self._publish = publish
         self._block = block_when_full
         self._path = Path(path) if path else None
-        self._file = None
+        self._open = open_file
+        self._fd: int | None = None
+        self._good = 0  # bytes of whole rows in the file
+        self._last_sync = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
     def start(self) -> Telemetry:
+        """Open the file (a new one: an existing run is never overwritten) and start writing.
+
+        Raises OSError when the file cannot be created: the caller refuses to run.
+        """
         if self._path is not None:
             self._path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = self._path.open("w")
-            self._file.write(",".join(self.columns) + "\n")
+            self._fd = self._open(self._path)
+            self._write((",".join(self.columns) + "\n").encode())
         self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
         self._thread.start()
         return self
 
+    def problem(self) -> str | None:
+        """Why telemetry is not being recorded (a write error, a dead writer), else None."""
+        if self.error is not None:
+            return self.error
+        if self._thread is not None and not self._thread.is_alive() and not self._stop.is_set():
+            return "telemetry: the writer thread stopped"
+        return None
+
     def row(self) -> np.ndarray | None:
         """The next row to fill, or None when the ring is full (the tick is then dropped)."""
+        waited = 0.0
         while self._head - self._tail >= self._cap:
-            if not self._block:
+            if not self._block or self.problem() is not None or waited > BLOCK_TIMEOUT_S:
                 self.dropped += 1
                 return None
             time.sleep(0.001)
+            waited += 0.001
         return self._ring[self._head % self._cap]
 
     def commit(self) -> None:
         self._head += 1
+
+    def _write(self, data: bytes) -> None:
+        """Append whole rows; on a failure cut the file back to its last whole row."""
+        view = memoryview(data)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+        except OSError:
+            try:
+                os.ftruncate(self._fd, self._good)
+                os.lseek(self._fd, self._good, os.SEEK_SET)
+            except OSError:
+                pass
+            raise
+        self._good += len(data)
 
     def _drain(self) -> None:
         head = self._head
@@ -74,26 +127,57 @@ class Telemetry:
             return
         idx = np.arange(self._tail, head) % self._cap
         block = self._ring[idx]
-        if self._file is not None:
-            np.savetxt(self._file, block, delimiter=",", fmt="%.10g")
-        self.written += len(block)
         self._tail = head
+        if self._fd is not None:
+            buf = io.StringIO()
+            np.savetxt(buf, block, delimiter=",", fmt="%.10g")
+            try:
+                self._write(buf.getvalue().encode())
+            except OSError as exc:
+                self.dropped += len(block)
+                self.error = f"telemetry: cannot write {self._path}: {exc.strerror or exc}"
+            else:
+                self.written += len(block)
+                self.error = None
+                if time.monotonic() - self._last_sync >= SYNC_EVERY_S:
+                    self._sync()
+        else:
+            self.written += len(block)
         if self._publish is not None:
             for row in block:  # the live state at the tick rate: every row, not just the last
-                self._publish(row)
+                try:
+                    self._publish(row)
+                except Exception:  # a live view that fails must not stop the recording
+                    self.publish_errors += 1
+
+    def _sync(self) -> None:
+        try:
+            os.fsync(self._fd)
+            self.synced = self.written
+        except OSError as exc:
+            self.error = f"telemetry: cannot sync {self._path}: {exc.strerror or exc}"
+        self._last_sync = time.monotonic()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._drain()
+            self._drain_guarded()
             time.sleep(0.005)
-        self._drain()
+        self._drain_guarded()
+
+    def _drain_guarded(self) -> None:
+        try:
+            self._drain()
+        except Exception as exc:  # whatever happens, report it and keep the writer alive
+            self.error = f"telemetry: {type(exc).__name__}: {exc}"[:300]
 
     def close(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10)
-        if self._file is not None:
-            self._file.close()
+        if self._fd is not None:
+            self._sync()
+            os.close(self._fd)
+            self._fd = None
 
 
 def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
