@@ -2,20 +2,33 @@
 
 ``read()`` gives the newest value of every channel with its age and quality; ``write()``
 sends every valve command (every tick, so the valves' own command timeout sees a live
-controller); ``safe_state()`` puts every valve to neutral at once; ``health()`` reports per
-channel; ``faults`` lists what makes the HAL unusable (bus-off, a valve fault, ...), which the
-runtime turns into its safe state.
+controller); ``safe_state()`` puts every valve to neutral at once and never raises, even when
+the transport fails; ``health()`` reports per channel; ``faults`` lists what makes the HAL
+unusable (bus-off, a valve fault, ...), which the runtime turns into its safe state. No input
+from a bus or a peer raises out of ``read()``: a bad frame or message is rejected and counted
+(``ChannelHealth.reject``), and ``faults`` is bounded however often a fault recurs.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Protocol
+from typing import Any, Protocol
 
-VALVES = ("slew", "main", "knuckle", "telescope", "winch")
+from contracts.emulator import ACTUATORS, CHANNELS, PRESSURES, SPOOLS, STROKES, VALVES
+
+__all__ = [
+    "VALVES",
+    "ChannelHealth",
+    "Faults",
+    "Hal",
+    "HalError",
+    "Quality",
+    "Reading",
+    "plausible_ranges",
+]
 
 
 class Quality(IntEnum):
@@ -52,9 +65,93 @@ class Reading:
         )
 
 
+class Faults:
+    """What makes a HAL unusable: short reasons, each counted, at most ``capacity`` strings.
+
+    A fault that recurs every frame or every tick (an error-frame storm, a silent valve) bumps
+    its count instead of adding an entry, and a reason is cut to ``max_len`` characters, so
+    ``"; ".join(faults)`` stays short whatever the bus does. Iterating gives the reasons in the
+    order first seen, a repeated one as ``"reason (xN)"``; once ``capacity - 1`` reasons are
+    held, further new ones are only counted, shown as one last ``"N more faults"`` entry.
+    """
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __init__(self, capacity: int = 16, max_len: int = 120) -> None:
+        self.capacity = capacity
+        self.max_len = max_len
+        self._counts: dict[str, int] = {}
+        self.more = 0  # occurrences of reasons that found no room
+
+    def add(self, reason: str) -> None:
+        reason = reason[: self.max_len]
+        n = self._counts.get(reason)
+        if n is not None:
+            self._counts[reason] = n + 1
+        elif len(self._counts) < self.capacity - 1:
+            self._counts[reason] = 1
+        else:
+            self.more += 1
+
+    append = add  # list-like, for callers written against the old list
+
+    def clear(self) -> None:
+        self._counts.clear()
+        self.more = 0
+
+    def counts(self) -> dict[str, int]:
+        return dict(self._counts)
+
+    def __iter__(self) -> Iterator[str]:
+        for reason, n in self._counts.items():
+            yield reason if n == 1 else f"{reason} (x{n})"
+        if self.more:
+            yield f"{self.more} more faults"
+
+    def __len__(self) -> int:
+        return len(self._counts) + (1 if self.more else 0)
+
+    def __bool__(self) -> bool:
+        return bool(self._counts) or self.more > 0
+
+    def __contains__(self, reason: object) -> bool:
+        return reason in self._counts or any(reason == text for text in self)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, Faults | list | tuple):
+            return list(self) == list(other)
+        return NotImplemented
+
+    def __repr__(self) -> str:
+        return f"Faults({list(self)!r})"
+
+
+def plausible_ranges(crane: Any, margin: float = 0.05) -> dict[str, tuple[float, float]]:
+    """The one table of what each emulator channel can physically read, SI units.
+
+    Slew angle and strokes: the crane file's actuator limits (``crane.actuators[name].lower``
+    and ``.upper``, the emulator's end stops) widened by ``margin`` of the stroke each side,
+    for end-stop overshoot and noise. Pressures: -2 bar (below the emulator's -0.8 bar
+    cavitation clamp by several noise sigmas) to 700 bar (far above relief, 250 bar; a
+    reading beyond is a broken transducer or a lie). Hook angles +-1.6 rad and wire 0..60 m
+    (the DBC's ranges); spools -1.05..1.05. A value outside is rejected and counted
+    (reason ``range``), never used.
+    """
+    out: dict[str, tuple[float, float]] = {}
+    for name, ch in zip(ACTUATORS, ("slew_angle", *STROKES), strict=True):
+        a = crane.actuators[name]
+        pad = margin * (a.upper - a.lower)
+        out[ch] = (a.lower - pad, a.upper + pad)
+    out.update(dict.fromkeys(PRESSURES, (-2e5, 700e5)))
+    out.update(imu_alpha=(-1.6, 1.6), imu_beta=(-1.6, 1.6), wire_length=(0.0, 60.0))
+    out.update(dict.fromkeys(SPOOLS, (-1.0 - margin, 1.0 + margin)))
+    assert set(out) == set(CHANNELS)
+    return out
+
+
 class Hal(Protocol):
     channels: tuple[str, ...]
-    faults: list[str]
+    faults: Faults
 
     def read(self) -> Reading: ...
 

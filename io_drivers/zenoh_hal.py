@@ -1,23 +1,44 @@
 """The HAL over Zenoh to the emulator node (SIL): latest-value sensors, sequenced commands.
 
 Sensors arrive on crane/<id>/emulator/sensors into a RingChannel(1) that ``read()`` polls
-without blocking (BUSES.md); a sample whose sequence number did not advance for
+without blocking (BUSES.md). Every message is decoded against ``contracts.emulator`` and
+checked before it may touch a value: a malformed message, a sequence number that goes
+backwards, repeats or jumps further than the emulator's clock could have run, is rejected
+whole; a channel value outside its physical range (``plausible_ranges``) is rejected for that
+channel. Each is counted per channel (``health()``), never raised, and a rejected value never
+replaces the last good one, which then ages: a channel with no accepted value for
 ``stale_periods`` ticks reads as MISSING. Commands go out every tick on
 crane/<id>/emulator/valves with a sequence number, congestion control BLOCK. In lockstep mode
 ``write()`` asks the node for one step instead and waits for its reply: deterministic, and as
-fast as both processes allow.
+fast as both processes allow; a channel the last step did not refresh reads as MISSING.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Mapping
 
+import msgspec
+
 from config.bus import key, zenoh_config
-from io_drivers.base import VALVES, ChannelHealth, HalError, Quality, Reading
-from plant_emulator.sensors import CHANNELS
+from contracts.emulator import (
+    CHANNELS,
+    VALVES,
+    SensorMessage,
+    StepReply,
+    StepRequest,
+    ValvesMessage,
+    encode,
+    error_text,
+)
+from io_drivers.base import ChannelHealth, Faults, HalError, Quality, Reading, plausible_ranges
+
+_astuple = msgspec.structs.astuple
+# The emulator runs at most 10 ticks behind to catch up after a stall; a sequence number may
+# advance by elapsed time / period plus this slack, never more (a peer claiming seq 10**9
+# would otherwise make every genuine sample after it look like a step backwards).
+SEQ_SLACK = 50
 
 
 class ZenohHal:
@@ -31,18 +52,40 @@ class ZenohHal:
         stale_periods: float = 3.0,
         connect_timeout_s: float = 30.0,
         zenoh_extra: dict | None = None,
+        ranges: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
+        """``ranges``: channel -> (lo, hi) accepted; default from the default crane file."""
         import zenoh
 
+        if ranges is None:
+            from config import load_crane
+
+            ranges = plausible_ranges(load_crane())
         self._zenoh = zenoh
         self.channels = CHANNELS
-        self.faults: list[str] = []
+        self.faults = Faults()
         self.lockstep = lockstep
         self.period_s = period_s
         self.stale_periods = stale_periods
+        self._lo = [float(ranges[ch][0]) for ch in CHANNELS]
+        self._hi = [float(ranges[ch][1]) for ch in CHANNELS]
         self._base = key(crane_id, "emulator")
-        self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
+        self._decoder = msgspec.json.Decoder(SensorMessage)
+        self._step_decoder = msgspec.json.Decoder(StepReply)
         self._health = {ch: ChannelHealth(period_s=period_s) for ch in CHANNELS}
+        self._hl = [self._health[ch] for ch in CHANNELS]
+        n = len(CHANNELS)
+        self._values = [math.nan] * n
+        self._valid = [False] * n
+        self._rx_ns = [0] * n
+        self._last_seq = -1
+        self._last_seq_ns = 0
+        self._step_ns = 0  # lockstep: when the last step's reply was taken
+        self.rejected = 0
+        self.tx_errors = 0
+        self._seq = 0
+        self._disabled = False
+        self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
         deadline = time.monotonic() + connect_timeout_s
         while not list(self.session.liveliness().get(f"{self._base}/alive", timeout=0.5)):
             if time.monotonic() > deadline:
@@ -58,89 +101,137 @@ class ZenohHal:
         self._pub = self.session.declare_publisher(
             f"{self._base}/valves", congestion_control=zenoh.CongestionControl.BLOCK, express=True
         )
-        self._seq = 0
-        self._latest: dict | None = None
-        self._latest_rx_ns = 0
-        self._latest_seq = -1
-        self._disabled = False
         if lockstep:
             self._step([0.0] * len(VALVES))
-        else:  # start with a sample, not blind: wait for the first one
-            while self._latest is None:
+        else:  # start with a sample, not blind: wait for the first acceptable one
+            while self._last_seq < 0:
                 sample = self._sub.try_recv()
                 if sample is not None:
-                    self._take(json.loads(sample.payload.to_bytes()))
+                    self._take(sample.payload.to_bytes(), time.monotonic_ns())
                 elif time.monotonic() > deadline:
                     self.session.close()
                     raise HalError(f"the emulator node on {self._base} publishes no sensor samples")
                 else:
                     time.sleep(0.005)
 
-    def _step(self, cmds: list[float]) -> None:
-        replies = list(
-            self.session.get(
-                f"{self._base}/step", payload=json.dumps({"commands": cmds}), timeout=5.0
-            )
-        )
-        if not replies or replies[0].ok is None:
-            err = replies[0].err.payload.to_string() if replies else "no reply"
-            if err not in self.faults:
-                self.faults.append(f"emulator step failed: {err}")
-            return
-        self._take(json.loads(replies[0].ok.payload.to_bytes())["sensors"])
+    # ---- receive ----
+    def _reject_all(self, reason: str) -> None:
+        self.rejected += 1
+        for h in self._hl:
+            h.reject(reason)
 
-    def _take(self, msg: dict) -> None:
-        if msg["seq"] != self._latest_seq:
-            self._latest = msg
-            self._latest_seq = msg["seq"]
-            self._latest_rx_ns = time.monotonic_ns()
+    def _take(self, raw: bytes, now: int) -> bool:
+        """Check one sensor message and take what passes; False when it is rejected whole."""
+        try:
+            msg = self._decoder.decode(raw)
+        except msgspec.DecodeError:  # also ValidationError: the schema's verdict
+            self._reject_all("malformed")
+            return False
+        return self._accept(msg, now)
+
+    def _accept(self, msg: SensorMessage, now: int) -> bool:
+        seq, last = msg.seq, self._last_seq
+        if last >= 0:
+            if seq <= last:
+                self._reject_all("seq_repeat" if seq == last else "seq_backwards")
+                return False
+            allowed = SEQ_SLACK + 2 * (now - self._last_seq_ns) / (self.period_s * 1e9)
+            if seq - last > allowed:
+                self._reject_all("seq_jump")
+                return False
+        self._last_seq, self._last_seq_ns = seq, now
+        values, valid = _astuple(msg.values), _astuple(msg.valid)
+        lo, hi = self._lo, self._hi
+        for i, v in enumerate(values):
+            h = self._hl[i]
+            if v is None or not valid[i]:  # the sensor itself reports no value (dropout)
+                self._values[i], self._valid[i], self._rx_ns[i] = math.nan, False, now
+            elif lo[i] <= v <= hi[i]:
+                self._values[i], self._valid[i], self._rx_ns[i] = v, True, now
+                h.received += 1
+                h.last_rx_ns = now
+            else:  # implausible: keep the last good value, which ages towards MISSING
+                h.reject("range")
+        return True
 
     def read(self) -> Reading:
-        if not self.lockstep:
-            sample = self._sub.try_recv()
-            if sample is not None:
-                try:
-                    self._take(json.loads(sample.payload.to_bytes()))
-                except (ValueError, KeyError):
-                    for h in self._health.values():
-                        h.reject("malformed")
         now = time.monotonic_ns()
-        m = self._latest
-        age = (now - self._latest_rx_ns) / 1e9 if m else math.inf
-        stale = (not self.lockstep) and age > self.stale_periods * self.period_s
+        if not self.lockstep:
+            try:
+                sample = self._sub.try_recv()
+                if sample is not None:
+                    self._take(sample.payload.to_bytes(), now)
+            except Exception as exc:  # a transport error is a fault, never an exception
+                self.faults.add(f"Zenoh receive error: {type(exc).__name__}")
+        limit = self.stale_periods * self.period_s
         values, ages, quality = {}, {}, {}
-        for ch in CHANNELS:
-            v = None if m is None else m["values"].get(ch)
-            ok = m is not None and m["valid"].get(ch, False) and v is not None
-            values[ch] = float(v) if v is not None else math.nan
+        for i, ch in enumerate(CHANNELS):
+            rx = self._rx_ns[i]
+            age = (now - rx) / 1e9 if rx else math.inf
+            fresh = rx >= self._step_ns if self.lockstep else age <= limit
+            ok = self._valid[i] and fresh
+            values[ch] = self._values[i]
             ages[ch] = age
-            quality[ch] = Quality.OK if ok and not stale else Quality.MISSING
-            if ok:
-                self._health[ch].received += 1
+            quality[ch] = Quality.OK if ok else Quality.MISSING
         return Reading(values, ages, quality)
+
+    # ---- transmit ----
+    def _step(self, cmds: list[float]) -> None:
+        self._step_ns = time.monotonic_ns()  # nothing older than this step counts as fresh
+        try:
+            replies = list(
+                self.session.get(
+                    f"{self._base}/step", payload=encode(StepRequest(commands=cmds)), timeout=5.0
+                )
+            )
+        except Exception as exc:
+            self.faults.add(f"emulator step failed: {type(exc).__name__}")
+            return
+        if not replies or replies[0].ok is None:
+            err = error_text(replies[0].err.payload.to_bytes()) if replies else "no reply"
+            self.faults.add(f"emulator step failed: {err}")
+            return
+        try:
+            reply = self._step_decoder.decode(replies[0].ok.payload.to_bytes())
+        except msgspec.DecodeError:
+            self._reject_all("malformed")
+            return
+        self._accept(reply.sensors, self._step_ns)
 
     def write(self, commands: Mapping[str, float]) -> None:
         cmds = []
         for v in VALVES:
-            u = float(commands.get(v, 0.0))
+            try:
+                u = float(commands.get(v, 0.0))
+            except (TypeError, ValueError):
+                u = 0.0
             cmds.append(0.0 if self._disabled or not math.isfinite(u) else min(max(u, -1.0), 1.0))
         if self.lockstep:
             self._step(cmds)
             return
         self._seq += 1
-        self._pub.put(json.dumps({"seq": self._seq, "commands": cmds}))
+        try:
+            self._pub.put(encode(ValvesMessage(seq=self._seq, commands=cmds)))
+        except Exception as exc:  # the node's command timeout takes the valves to neutral
+            self.tx_errors += 1
+            self.faults.add(f"Zenoh publish failed: {type(exc).__name__}")
 
     def safe_state(self) -> None:
+        """Every valve neutral now and until ``reset()``; never raises."""
         self._disabled = True
-        if not self.lockstep:
+        if not self.lockstep:  # lockstep: the next step carries neutral (the plant waits)
             self.write({})
 
     def reset(self) -> None:
         self.faults.clear()
         self._disabled = False
+        self._last_seq = -1  # a restarted emulator counts from 1 again
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health
+
+    def counters(self) -> dict[str, int]:
+        return {"rejected": self.rejected, "tx_errors": self.tx_errors}
 
     def close(self) -> None:
         self.session.close()
