@@ -1,20 +1,62 @@
 """Zenoh session configuration shared by the runtime, the emulator node and the CLI.
 
 Peer mode with multicast scouting off and explicit endpoints, as BUSES.md recommends: one side
-listens (``tcp/127.0.0.1:<port>`` for a single host), the others connect. Nothing leaves
-loopback unless a deployment config names another endpoint.
+listens (``tcp/127.0.0.1:<port>`` for a single host), the others connect. A session listens
+only on the endpoints it is given, none when given none: zenoh's own peer default would listen
+on every interface (``tcp/[::]:0``), where any host could link and publish into a running loop.
+
+With authentication on (``zenoh.auth`` of a run config) every identity has a role, and Zenoh's
+access control enforces what each role may send and receive (``role_acl``).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from config import Section
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"  # the emulator node listens here
 DEFAULT_RUNTIME_ENDPOINT = "tcp/127.0.0.1:7450"  # the runtime listens here for operators
+
+# <protocol>/<address>; the IP protocols need host:port (IPv6 in brackets)
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^#?\s]+)(?:[?#]\S*)?$")
+_HOST_PORT = re.compile(r"^(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]{1,5})$")
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
+
+
+def endpoint_problem(endpoint: object) -> str | None:
+    """Why ``endpoint`` is not a Zenoh endpoint this project uses, or None when it is one."""
+    if not isinstance(endpoint, str):
+        return f"expected an endpoint string like {DEFAULT_ENDPOINT!r}, got {endpoint!r}"
+    m = _ENDPOINT.match(endpoint)
+    if not m:
+        return f"{endpoint!r} is not <protocol>/<address> (for example {DEFAULT_ENDPOINT!r})"
+    proto, addr = m["proto"], m["addr"]
+    if proto in _IP_PROTOCOLS:
+        hp = _HOST_PORT.match(addr)
+        if not hp or not 0 < int(hp["port"]) < 65536:
+            return f"{endpoint!r}: expected {proto}/<host>:<port> with a port 1-65535"
+        return None
+    if proto in _OTHER_PROTOCOLS:
+        return None
+    known = ", ".join(_IP_PROTOCOLS + _OTHER_PROTOCOLS)
+    return f"{endpoint!r}: unknown protocol {proto!r} (known: {known})"
+
+
+def endpoints(sec: Section, name: str) -> tuple[str, ...]:
+    """A list of endpoints under ``name`` of ``sec`` (absent: none); errors name file and key."""
+    value = sec.raw(name, [])
+    if not isinstance(value, list):  # a bare string would become a tuple of characters
+        raise sec.error(name, f"expected a list of endpoints, got {value!r}")
+    for i, ep in enumerate(value):
+        problem = endpoint_problem(ep)
+        if problem:
+            raise sec.error(f"{name}[{i}]", problem)
+    return tuple(value)
 
 
 def zenoh_config(
@@ -24,19 +66,21 @@ def zenoh_config(
 ):
     """A zenoh.Config in peer mode without multicast scouting, with the given endpoints.
 
-    ``extra`` maps config paths to JSON values (for example the access-control or TLS
-    sections of a deployment).
+    ``listen`` empty means no listener at all: the list is always written, so zenoh's peer
+    default (every interface, a random port) never applies. ``extra`` maps config paths to
+    JSON values (for example ``zenoh_auth``'s authentication and access control).
     """
     import zenoh
 
+    for name, eps in (("listen", listen), ("connect", connect)):
+        if isinstance(eps, str) or not all(isinstance(e, str) for e in eps):
+            raise TypeError(f"{name} must be a sequence of endpoint strings, got {eps!r}")
     cfg = zenoh.Config()
     cfg.insert_json5("mode", '"peer"')
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
-    if listen:
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if connect:
-        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     for path, value in (extra or {}).items():
         cfg.insert_json5(path, json.dumps(value))
     return cfg
@@ -49,16 +93,230 @@ def key(crane_id: str, *parts: str) -> str:
     return "/".join(("crane", crane_id, *parts))
 
 
+# ---- roles and access control ----
+
+ROLES = ("runtime", "emulator", "operator", "viewer")
+RUNTIME_COMMANDS = ("path_start", "path_stop", "estop", "reset", "set_param")
+RUNTIME_READS = ("status", "paths")
+
+# What travels where, by role; keys below crane/<any id>/. From this one table role_acl
+# derives, for a session holding the other end, what a peer of each role may send in and
+# what may be sent out to it.
+# publications: (key, publishers, subscribers)
+_PUBLICATIONS = (
+    ("emulator/sensors", {"emulator"}, {"runtime", "operator", "viewer"}),
+    ("emulator/truth", {"emulator"}, {"runtime", "operator", "viewer"}),
+    ("emulator/valves", {"runtime"}, {"emulator"}),
+    ("runtime/state", {"runtime"}, {"operator", "viewer"}),
+)
+# queries: (key the queryable is declared on, keys queried, queryable owners, queriers)
+_QUERIES = (
+    ("emulator/*", ("emulator/*",), {"emulator"}, {"runtime"}),
+    ("runtime/*", tuple(f"runtime/{c}" for c in RUNTIME_COMMANDS), {"runtime"}, {"operator"}),
+    (
+        "runtime/*",
+        tuple(f"runtime/{c}" for c in RUNTIME_READS),
+        {"runtime"},
+        {"operator", "viewer"},
+    ),
+)
+# liveliness tokens: (key, holders, watchers)
+_TOKENS = (
+    ("emulator/alive", {"emulator"}, {"runtime", "operator", "viewer"}),
+    ("runtime/alive", {"runtime"}, {"operator", "viewer"}),
+)
+
+
+def _permissions(role: str) -> dict[tuple[str, str], set[str]]:
+    """(flow, message) -> keys, for a remote peer of ``role``: ingress is what it may send."""
+    p: dict[tuple[str, str], set[str]] = {}
+
+    def allow(flow: str, messages: tuple[str, ...], k: str) -> None:
+        for m in messages:
+            p.setdefault((flow, m), set()).add(f"crane/*/{k}")
+
+    for k, pubs, subs in _PUBLICATIONS:
+        if role in pubs:
+            allow("ingress", ("put",), k)
+            allow("egress", ("declare_subscriber",), k)
+        if role in subs:
+            allow("ingress", ("declare_subscriber",), k)
+            allow("egress", ("put",), k)
+    for decl, keys, owners, queriers in _QUERIES:
+        for k in keys:
+            if role in owners:
+                allow("ingress", ("reply",), k)
+                allow("egress", ("query",), k)
+            if role in queriers:
+                allow("ingress", ("query",), k)
+                allow("egress", ("reply",), k)
+        if role in owners:
+            allow("ingress", ("declare_queryable",), decl)
+        if role in queriers:
+            allow("egress", ("declare_queryable",), decl)
+    for k, holders, watchers in _TOKENS:
+        if role in holders:
+            allow("ingress", ("liveliness_token",), k)
+            allow("egress", ("liveliness_query", "declare_liveliness_subscriber"), k)
+        if role in watchers:
+            allow("ingress", ("liveliness_query", "declare_liveliness_subscriber"), k)
+            allow("egress", ("liveliness_token",), k)
+    return p
+
+
+def role_acl(roles: Mapping[str, str]) -> dict:
+    """Zenoh ``access_control`` for a session that accepts its peers' links.
+
+    ``roles`` maps user names to roles. Default deny: a message is let through only when a
+    rule allows it for the remote identity's role, so a new key, a message type not thought of
+    (delete, a liveliness query) or an identity without a role gets nothing; with default allow
+    each such gap would be open until someone wrote the deny rule. Subjects match the user name
+    the peer authenticated with (usrpwd); zenoh authenticates only the side that opens a link,
+    so this is for listening sessions (see ``opener_acl`` for the other side).
+    """
+    rules, subjects, policies = [], [], []
+    for role in ROLES:
+        users = sorted(u for u, r in roles.items() if r == role)
+        if not users:
+            continue
+        ids = []
+        for (flow, message), keys in sorted(_permissions(role).items()):
+            rid = f"{role}-{flow}-{message}"
+            ids.append(rid)
+            rules.append(
+                {
+                    "id": rid,
+                    "messages": [message],
+                    "flows": [flow],
+                    "permission": "allow",
+                    "key_exprs": sorted(keys),
+                }
+            )
+        subjects.append({"id": role, "usernames": users})
+        policies.append({"id": role, "rules": ids, "subjects": [role]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+# What only an emulator identity may send: a session that opens its links (the runtime's HAL)
+# refuses these from every other identity that links to it.
+_EMULATOR_ONLY = (
+    (("put", "delete"), ("emulator/sensors", "emulator/truth")),
+    (("reply", "declare_queryable"), ("emulator/**",)),
+    (("liveliness_token",), ("emulator/alive",)),
+)
+
+
+def opener_acl(roles: Mapping[str, str], users: Sequence[str]) -> dict:
+    """``access_control`` for a session that opens its links (the runtime's Zenoh HAL).
+
+    The peer it connects to is not authenticated to it (usrpwd is one-way), so no username
+    subject can match that link and a default-deny ACL would cut it off. Instead: default
+    allow, and every identity of the dictionary (``users``) that is not an emulator is denied
+    what only the emulator may send. That matters for links others open to this session,
+    which exist only where it is told to listen; by default the HAL listens nowhere.
+    """
+    others = sorted(u for u in users if roles.get(u) != "emulator")
+    if not others:
+        return {"enabled": False}
+    rules = [
+        {
+            "id": f"not-emulator-{i}",
+            "messages": list(msgs),
+            "flows": ["ingress"],
+            "permission": "deny",
+            "key_exprs": [f"crane/*/{k}" for k in keys],
+        }
+        for i, (msgs, keys) in enumerate(_EMULATOR_ONLY)
+    ]
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": rules,
+        "subjects": [{"id": "not-emulator", "usernames": others}],
+        "policies": [
+            {"id": "not-emulator", "rules": [r["id"] for r in rules], "subjects": ["not-emulator"]}
+        ],
+    }
+
+
+def read_dictionary(path: Path) -> list[str]:
+    """The user names of a usrpwd dictionary file (``user:password`` lines)."""
+    users = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            users.append(line.split(":", 1)[0].strip())
+    return users
+
+
 def zenoh_auth(sec: Section, base: Path) -> dict:
-    """Zenoh user/password authentication: this side's identity and the allowed peers."""
-    sec.reject_unknown(("user", "password_file", "dictionary_file"))
+    """Zenoh user/password authentication and role-based access control, as config paths.
+
+    Keys: ``user`` (this side's identity), ``password_file``, ``dictionary_file`` (the peers
+    allowed to join) and optional ``roles`` (user name -> one of ROLES; without it an identity
+    named like a role has that role). Every identity of the dictionary needs a role. The
+    result carries the default-deny ACL of a listening session; ``for_opener`` turns it into
+    the one for a session that opens its links.
+    """
+    sec.reject_unknown(("user", "password_file", "dictionary_file", "roles"))
+    user = sec.string("user")
     pw_file = (base.parent / sec.string("password_file")).resolve()
     dict_file = (base.parent / sec.string("dictionary_file")).resolve()
+    texts = {}
     for k, f in (("password_file", pw_file), ("dictionary_file", dict_file)):
-        if not f.exists():
-            raise sec.error(k, f"file {f} not found")
+        try:
+            texts[k] = f.read_text()
+        except OSError as exc:
+            reason = "not found" if isinstance(exc, FileNotFoundError) else exc.strerror
+            raise sec.error(k, f"file {f}: {reason}") from None
+    password = texts["password_file"].strip()
+    if not password:
+        raise sec.error("password_file", f"file {pw_file} is empty")
+    users = read_dictionary(dict_file)
+    if not users or any(not u for u in users):
+        raise sec.error("dictionary_file", f"file {dict_file}: expected user:password lines")
+    if sec.has("roles"):
+        r = sec.section("roles")
+        roles = {}
+        for name in r.names():
+            roles[name] = r.string(name, choices=ROLES)
+            if name not in users:
+                raise r.error(name, f"identity {name!r} is not in the dictionary {dict_file}")
+    else:
+        roles = {u: u for u in users if u in ROLES}
+    missing = [u for u in users if u not in roles]
+    if missing:
+        raise sec.error(
+            "roles",
+            f"identities of {dict_file} without a role: {', '.join(missing)} "
+            f"(give each one of {', '.join(ROLES)})",
+        )
     return {
-        "transport/auth/usrpwd/user": sec.string("user"),
-        "transport/auth/usrpwd/password": pw_file.read_text().strip(),
+        "transport/auth/usrpwd/user": user,
+        "transport/auth/usrpwd/password": password,
         "transport/auth/usrpwd/dictionary_file": str(dict_file),
+        "access_control": role_acl(roles),
     }
+
+
+def for_opener(extra: Mapping) -> dict:
+    """``zenoh_auth``'s result for a session that opens its links (``opener_acl``)."""
+    out = dict(extra)
+    acl = extra.get("access_control")
+    if acl and acl.get("enabled"):
+        roles = {u: s["id"] for s in acl["subjects"] for u in s["usernames"]}
+        out["access_control"] = opener_acl(roles, list(roles))
+    return out
+
+
+def load_zenoh_auth(path: str | Path) -> dict:
+    """``zenoh_auth`` from a YAML file holding only an auth section (for ``crane emulator``)."""
+    from config import load_yaml
+
+    path = Path(path)
+    return zenoh_auth(Section(load_yaml(path), path), path)
