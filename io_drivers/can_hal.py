@@ -3,10 +3,13 @@
 The interface and channel come from configuration (socketcan on vcan0 or can0, virtual,
 udp_multicast), never from code. Frames are drained without blocking at the start of each
 tick; a frame with the wrong length, a bad checksum, a counter jump or a value out of range is
-rejected and counted, and no exception leaves ``read()``. Faults (listed in ``faults``, which
-the runtime turns into its safe state): bus-off or too many error frames, a valve reporting a
-fault or going silent, a transmit queue that stays full. A sensor channel with no frame for
-``stale_periods`` of its periods reads as MISSING.
+rejected and counted, and no exception leaves ``read()``. Faults (``faults``, which the
+runtime turns into its safe state): bus-off or too many error frames, a valve reporting a
+fault or going silent, a transmit queue that stays full. A fault that recurs (an error-frame
+storm: one per frame) is counted, not appended again, so ``faults`` and the fault message stay
+a few short strings and each frame costs a dict lookup. A sensor channel with no frame for
+``stale_periods`` of its periods reads as MISSING. ``safe_state()`` never raises: a send that
+fails is counted, and the valves' own command timeout takes them to neutral.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from collections.abc import Callable, Mapping
 
 import can
 
-from io_drivers.base import ChannelHealth, HalError, Quality, Reading
+from io_drivers.base import ChannelHealth, Faults, HalError, Quality, Reading
 from io_drivers.can_frames import (
     FAULT_CODES,
     IMU_QUALITY,
@@ -79,7 +82,7 @@ class CanHal:
         self.max_frames = max_frames_per_read
         self.clock = clock
         self.channels = tuple(SENSOR_SIGNALS)
-        self.faults: list[str] = []
+        self.faults = Faults()
         self._values = dict.fromkeys(self.channels, math.nan)
         self._quality_flag = dict.fromkeys(self.channels, Quality.OK)
         self._rx_ns = dict.fromkeys(self.channels, 0)
@@ -93,6 +96,8 @@ class CanHal:
         self._status_rx_ns = dict.fromkeys(VALVE_NAMES, 0)
         self._status_period = self.mm.cycle_s("ValveStatus_Main")
         self.valve_state = dict.fromkeys(VALVE_NAMES, "unknown")
+        self.frames = 0  # every frame read: = accepted + rejected + error_frames
+        self.accepted = 0
         self.error_frames = 0
         self.rejected = 0
         self.unknown_frames = 0
@@ -103,16 +108,24 @@ class CanHal:
 
     # ---- receive ----
     def _fault(self, text: str) -> None:
-        if text not in self.faults:
-            self.faults.append(text)
+        self.faults.add(text)
 
     def _handle(self, msg: can.Message, now: int) -> None:
+        try:
+            self._take(msg, now)
+        except Exception as exc:  # a frame nothing above foresaw: rejected, never raised
+            self.rejected += 1
+            name = self.mm.name_of(getattr(msg, "arbitration_id", -1))
+            for ch in self._by_message.get(name, ()):
+                self._health[ch].reject(f"internal: {type(exc).__name__}")
+
+    def _take(self, msg: can.Message, now: int) -> None:
         if msg.is_error_frame:
             self.error_frames += 1
             if msg.arbitration_id & CAN_ERR_BUSOFF:
                 self._fault("CAN bus-off")
             elif self.error_frames >= self.max_error_frames:
-                self._fault(f"CAN error frames ({self.error_frames})")
+                self._fault("CAN error frames")  # counted in faults and error_frames
             return
         try:
             name, sig = self.mm.decode(msg)
@@ -146,19 +159,24 @@ class CanHal:
             h.last_rx_ns = now
             if ch in IMU_QUALITY:
                 self._quality_flag[ch] = Quality(int(sig[IMU_QUALITY[ch]]))
+        self.accepted += 1
 
     def read(self) -> Reading:
         now = self.clock()
         for _ in range(self.max_frames):
             try:
                 msg = self.bus.recv(timeout=0.0)
-            except can.CanError as exc:
-                self._fault(f"CAN receive error: {exc}")
+            except Exception as exc:  # can.CanError, or the OS under it
+                self._fault(f"CAN receive error: {exc}"[:80])
                 break
             if msg is None:
                 break
+            self.frames += 1
             if self._log is not None:
-                self._log(msg)
+                try:
+                    self._log(msg)
+                except Exception:
+                    self._fault("CAN log write failed")
             self._handle(msg, now)
         values, ages, quality = {}, {}, {}
         for ch in self.channels:
@@ -187,7 +205,7 @@ class CanHal:
                 msg.timestamp = time.time()
                 self._log(msg)
             return True
-        except can.CanError:
+        except Exception:  # can.CanError, OSError from the socket, a closed bus...
             self.tx_errors += 1
             return False
 
@@ -202,12 +220,16 @@ class CanHal:
             ok &= self._send(f"ValveCmd_{section}", {"Setpoint": round(u, 3), "Mode": mode})
         self._tx_failing = 0 if ok else self._tx_failing + 1
         if self._tx_failing >= self.tx_fail_ticks:
-            self._fault(f"CAN transmit queue full for {self._tx_failing} ticks")
+            self._fault(f"CAN transmit queue full for {self.tx_fail_ticks} ticks")
 
     def safe_state(self) -> None:
-        """Every valve to neutral and disabled, now; stays so until ``reset()``."""
+        """Every valve to neutral and disabled, now; stays so until ``reset()``. Never raises:
+        if the bus refuses the frames, the valves' command timeout takes them to neutral."""
         self._disabled = True
-        self.write({})
+        try:
+            self.write({})
+        except Exception as exc:
+            self._fault(f"CAN safe state not sent: {type(exc).__name__}")
 
     def reset(self) -> None:
         """Clear latched HAL faults and the valves' latched faults (ValveReset to all)."""
@@ -222,6 +244,8 @@ class CanHal:
 
     def counters(self) -> dict[str, int]:
         return {
+            "frames": self.frames,
+            "accepted": self.accepted,
             "rejected": self.rejected,
             "unknown_frames": self.unknown_frames,
             "error_frames": self.error_frames,

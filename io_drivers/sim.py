@@ -9,18 +9,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from io_drivers.base import VALVES, ChannelHealth, Quality, Reading
+from contracts.emulator import CHANNELS, VALVES
+from io_drivers.base import ChannelHealth, Faults, Quality, Reading
 from plant_emulator.model import CraneEmulator
-from plant_emulator.sensors import CHANNELS, SensorSample
+from plant_emulator.sensors import SensorSample
 
 
 class SimHal:
     def __init__(self, emu: CraneEmulator) -> None:
         self.emu = emu
         self.channels = CHANNELS
-        self.faults: list[str] = []
+        self.faults = Faults()  # nothing here fails on its own; bounded like every HAL's
         self._health = {ch: ChannelHealth(period_s=emu.params.tick_s) for ch in CHANNELS}
         self._cmd = [0.0] * len(VALVES)
+        self._disabled = False
         self.sample, self.truth = emu.step(self._cmd)  # one tick at rest: the first sample
 
     def read(self) -> Reading:
@@ -33,14 +35,18 @@ class SimHal:
     def write(self, commands: Mapping[str, float]) -> None:
         for i, v in enumerate(VALVES):
             u = float(commands.get(v, 0.0))
-            self._cmd[i] = u if math.isfinite(u) else 0.0
+            ok = math.isfinite(u) and not self._disabled
+            self._cmd[i] = min(max(u, -1.0), 1.0) if ok else 0.0
         self.sample, self.truth = self.emu.step(self._cmd)
 
     def safe_state(self) -> None:
+        """Every valve neutral now (the plant's next tick holds them) and until ``reset()``."""
+        self._disabled = True
         self._cmd = [0.0] * len(VALVES)
 
     def reset(self) -> None:
         self.faults.clear()
+        self._disabled = False
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health

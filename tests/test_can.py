@@ -12,10 +12,12 @@ import sys
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from io_drivers.base import HalError, Quality
 from io_drivers.can_frames import MessageMap
-from io_drivers.can_hal import CanHal, open_bus
+from io_drivers.can_hal import CAN_ERR_BUSOFF, CanHal, open_bus
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
 from runtime.chain import load_controller
@@ -288,3 +290,145 @@ def test_traffic_log_decodes_with_cantools_own_decoder(emu, tmp_path):
     assert "Stroke_Main(" in proc.stdout and "Position:" in proc.stdout
     assert "ValveCmd_Main(" in proc.stdout and "Setpoint: 0.4" in proc.stdout
     assert not math.isnan(rig.dev.sample.values["main_stroke"])
+
+
+def test_an_error_frame_storm_keeps_the_faults_short_and_counted():
+    """10^5 error frames used to append one fault string each and search the list per frame:
+    read() went from 7 to 429 ms and the fault message to 2.6 MB. Now a fault is counted."""
+    name = f"storm{next(_channels)}"
+    hal_bus = can.Bus(interface="virtual", channel=name)
+    raw = can.Bus(interface="virtual", channel=name)
+    hal = CanHal(hal_bus, clock=lambda: 0)  # logical time stands still: no silent-valve faults
+    try:
+        n = 100_000
+        for i in range(n):
+            err_class = CAN_ERR_BUSOFF if i % 1000 == 999 else 0x004  # controller problems
+            raw.send(can.Message(arbitration_id=err_class, is_error_frame=True, dlc=8))
+        reads = 0
+        while hal.error_frames < n and reads < 1000:
+            hal.read()
+            reads += 1
+            message = "; ".join(hal.faults)
+            assert len(list(hal.faults)) <= 16 and len(message) < 400, message
+        assert hal.error_frames == n and hal.frames == n
+        assert hal.faults.counts() == {"CAN error frames": n - n // 1000, "CAN bus-off": n // 1000}
+        assert "CAN error frames (x99900)" in list(hal.faults)
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()
+
+
+def test_many_distinct_faults_stay_bounded():
+    """A valve cycling through every fault code: 256 reasons, at most 16 entries shown."""
+    name = f"codes{next(_channels)}"
+    hal_bus = can.Bus(interface="virtual", channel=name)
+    raw = can.Bus(interface="virtual", channel=name)
+    hal = CanHal(hal_bus, clock=lambda: 0)
+    mm = MessageMap()
+    try:
+        for code in range(256):
+            sig = {"ActualSpool": 0.0, "State": 1, "FaultCode": code}
+            raw.send(mm.encode("ValveStatus_Main", sig, code))
+        hal.read()
+        faults = list(hal.faults)
+        assert len(faults) == 16 and faults[-1] == "241 more faults"
+        assert hal.accepted == 256 and len("; ".join(faults)) < 1000
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()
+
+
+_MAP_IDS = sorted(m.frame_id for m in MessageMap().db.messages)
+
+
+@st.composite
+def can_frames(draw):
+    """Any frame a bus can carry: ids of the map and others, any length and data, error and
+    remote frames, and now and then a frame of the map with a correct checksum and counter."""
+    fid = draw(st.sampled_from(_MAP_IDS) | st.integers(0, 0x7FF) | st.integers(0, 0x1FFFFFFF))
+    if fid in _MAP_IDS and draw(st.booleans()):  # well framed: the right length and checksum
+        from io_drivers.can_frames import checksum
+
+        data = bytearray(draw(st.binary(min_size=8, max_size=8)))
+        data[7] = checksum(fid, data)
+    else:
+        data = bytearray(draw(st.binary(min_size=0, max_size=8)))
+    return can.Message(
+        arbitration_id=fid,
+        data=bytes(data),
+        dlc=draw(st.just(len(data)) | st.integers(0, 15)),
+        is_extended_id=draw(st.booleans()) if fid <= 0x7FF else True,
+        is_error_frame=draw(st.integers(0, 19)) == 0,
+        is_remote_frame=draw(st.integers(0, 19)) == 0,
+        check=False,
+    )
+
+
+@pytest.fixture(scope="module")
+def fuzz_hal():
+    name = f"fuzz{next(_channels)}"
+    hal_bus = can.Bus(interface="virtual", channel=name)
+    raw = can.Bus(interface="virtual", channel=name)
+    hal = CanHal(hal_bus, clock=lambda: 0)
+    yield hal, raw
+    hal_bus.shutdown()
+    raw.shutdown()
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(frames=st.lists(can_frames(), min_size=1, max_size=8))
+def test_random_frames_never_raise_and_every_one_is_counted(fuzz_hal, frames):
+    hal, raw = fuzz_hal
+    before = hal.frames
+    for f in frames:
+        raw.send(f)
+    r = hal.read()  # no exception, whatever arrived
+    assert hal.frames - before == len(frames)
+    assert hal.frames == hal.accepted + hal.rejected + hal.error_frames
+    assert len(list(hal.faults)) <= 16
+    for ch, q in r.quality.items():
+        if q is not Quality.MISSING:
+            assert math.isfinite(r.values[ch])
+
+
+class RecordingBus(can.BusABC):
+    def __init__(self, fail=None):
+        super().__init__(channel="rec")
+        self.sent, self.fail = [], fail
+
+    def send(self, msg, timeout=None):
+        if self.fail is not None:
+            raise self.fail
+        self.sent.append(msg)
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def test_safe_state_sends_every_valve_neutral_and_disabled_at_once():
+    bus = RecordingBus()
+    hal = CanHal(bus)
+    hal.write({"main": 0.8, "knuckle": -0.4})
+    bus.sent.clear()
+    hal.safe_state()
+    mm = MessageMap()
+    cmds = [mm.decode(m) for m in bus.sent]
+    assert sorted(name for name, _ in cmds) == sorted(
+        f"ValveCmd_{s}" for s in ("Slew", "Main", "Knuckle", "Telescope", "Winch")
+    )
+    assert all(sig["Setpoint"] == 0.0 and sig["Mode"] == 0 for _, sig in cmds)
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        can.CanOperationError("Transmit buffer full"),
+        OSError(105, "No buffer space available"),
+        RuntimeError("bus closed"),
+    ],
+)
+def test_safe_state_never_raises_when_sending_fails(error):
+    hal = CanHal(RecordingBus(fail=error), tx_fail_ticks=1)
+    hal.safe_state()  # no exception
+    assert hal.tx_errors == 5
+    assert list(hal.faults) == ["CAN transmit queue full for 1 ticks"]
