@@ -1,11 +1,19 @@
 #!/bin/sh
 # Create the Zenoh credentials of a deployment: a random password per identity, the
 # dictionary the runtime checks peers against, and one password file per identity.
-# Usage: deploy/make-credentials.sh [dir] [identity ...]   (default /etc/crane runtime operator)
+# Usage: deploy/make-credentials.sh [dir] [identity ...]
+#   default: /etc/crane runtime operator viewer (add emulator for a SIL/HIL set-up)
+# An identity named like a role (runtime, emulator, operator, viewer) has that role; give any
+# other name its role in the run config (zenoh.auth.roles), or the runtime refuses to start.
 set -eu
 dir="${1:-/etc/crane}"
 [ $# -gt 0 ] && shift
-ids="${*:-runtime operator}"
+ids="${*:-runtime operator viewer}"
+for id in $ids; do
+    case "$id" in
+        *[!A-Za-z0-9_.-]*|'') echo "make-credentials: bad identity '$id' (letters, digits, _ . -)" >&2; exit 2 ;;
+    esac
+done
 umask 077
 mkdir -p "$dir"
 : > "$dir/zenoh-users.txt"
