@@ -24,7 +24,6 @@ from io_drivers.can_frames import (
     SENSOR_SIGNALS,
     VALVE_NAMES,
     Counters,
-    FrameError,
     MessageMap,
 )
 from plant_emulator.model import CraneEmulator
@@ -37,6 +36,7 @@ HEARTBEATS = {
     "Hook_IMU": "Heartbeat_Hook_IMU",
     "Wire_Sensor": "Heartbeat_Wire_Sensor",
 }
+MAX_FRAMES_PER_TICK = 1000  # far above the controller's 5 commands per tick
 SENSOR_MESSAGES = sorted(
     {m for m, _, _ in SENSOR_SIGNALS.values() if not m.startswith("ValveStatus")}
 )
@@ -84,6 +84,7 @@ class CanDevices:
         self.silenced: set[str] = set()  # sensor messages not sent (fault injection)
         self._garbage = 0
         self._error_frames = 0
+        self.bad_frames = 0  # frames refused (not decodable, or the bus failed)
         self._rng = random.Random(seed)
         self.start_ns = clock()
         self.k = 0
@@ -109,19 +110,25 @@ class CanDevices:
         c = self._tx_counter.get(name, -1) + 1
         self._tx_counter[name] = c
         # a full queue on the device side is not an error here: the controller sees the gap
-        with contextlib.suppress(can.CanError):
+        with contextlib.suppress(can.CanError, OSError):
             self.bus.send(self.mm.encode(name, signals, c), timeout=0.0)
 
     def _receive(self, now: int) -> None:
-        while True:
-            msg = self.bus.recv(timeout=0.0)
+        # bounded, so a frame storm cannot stall the plant's tick; no frame ends the emulator
+        for _ in range(MAX_FRAMES_PER_TICK):
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError):
+                self.bad_frames += 1
+                return
             if msg is None:
                 return
             if msg.is_error_frame:
                 continue
             try:
                 name, sig = self.mm.decode(msg)
-            except FrameError:
+            except Exception:  # FrameError, or anything cantools makes of a hostile frame
+                self.bad_frames += 1
                 if self.mm.name_of(msg.arbitration_id) in {f"ValveCmd_{s}" for s in SECTIONS}:
                     self.valves[VALVE_NAMES[msg.arbitration_id - 0x200]].rejected += 1
                 continue

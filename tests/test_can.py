@@ -432,3 +432,17 @@ def test_safe_state_never_raises_when_sending_fails(error):
     hal.safe_state()  # no exception
     assert hal.tx_errors == 5
     assert list(hal.faults) == ["CAN transmit queue full for 1 ticks"]
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(frames=st.lists(can_frames(), min_size=1, max_size=8))
+def test_random_frames_never_stop_the_emulated_devices(emu, frames):
+    rig = Rig(emu)
+    try:
+        rig.cycle({}, n=2)
+        for f in frames:
+            rig.raw_bus.send(f)
+        rig.dev.tick()  # no exception
+        assert rig.dev.bad_frames <= len(frames)
+    finally:
+        rig.close()
