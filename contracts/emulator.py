@@ -252,8 +252,8 @@ def decode_fault(raw: bytes) -> FaultRequest:
         raise WireError("the request payload must be a JSON object")
     try:
         kind = _kind_decoder.decode(raw or b"{}").kind
-    except msgspec.DecodeError:
-        kind = None
+    except msgspec.DecodeError as exc:  # the schema stopped at a field before the bad JSON
+        raise WireError(f"malformed JSON: {exc}") from None
     if not isinstance(kind, str) or kind not in FAULT_KINDS:
         shown = kind if isinstance(kind, str | None) else type(kind).__name__
         raise WireError(f"unknown fault kind {shown!r} (kinds: {', '.join(FAULT_KINDS)})")
