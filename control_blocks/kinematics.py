@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 @dataclass(frozen=True)
@@ -65,13 +64,34 @@ class Linkage:
         return dtd + dte  # 2.68
 
     def x_exact(self, theta: float) -> float:
-        """Exact inverse actuator kinematics: solve theta(x) = theta on the stroke (Brent)."""
+        """Exact inverse actuator kinematics: solve theta(x) = theta on the stroke.
+
+        theta(x) rises monotonically over the stroke and its derivative is known (Eq. 2.68),
+        so Newton's method converges in a few steps; each step is kept inside a bracket that
+        bisection shrinks whenever Newton would leave it, so it cannot diverge. (A plain
+        root finder, not scipy's brentq: the controller should not import scipy for this.)
+        """
         lo, hi = self.theta(self.x_min), self.theta(self.x_max)
         if not lo <= theta <= hi:
             raise ValueError(
                 f"joint angle {theta:.6g} rad is outside the stroke range [{lo:.6g}, {hi:.6g}]"
             )
-        return brentq(lambda x: self.theta(x) - theta, self.x_min, self.x_max, xtol=1e-13)
+        a, b = self.x_min, self.x_max
+        x = a + (b - a) * (theta - lo) / (hi - lo) if hi > lo else a
+        for _ in range(100):
+            r = self.theta(x) - theta
+            if r > 0.0:
+                b = x
+            else:
+                a = x
+            step = r / self.dtheta_dx(x)
+            x_new = x - step
+            if not a < x_new < b:  # Newton left the bracket: bisect instead
+                x_new = 0.5 * (a + b)
+            if abs(x_new - x) <= 1e-13 or b - a <= 1e-13:
+                return x_new
+            x = x_new
+        return x
 
     def x_poly(self, theta: float) -> float:
         """Inverse actuator kinematics by the seed's 9th-order fit, Eq. 2.61 and Table 2.5."""
