@@ -103,7 +103,11 @@ def test_wrong_or_missing_credential_gets_nothing(secured, who):
     args = secured["wrong"] if who == "wrong" else ("--connect", secured["ep"])
     for cmd in (("estop",), ("path", "start", "demo"), ("status",)):
         r = crane(*cmd, *args)
-        assert r.returncode == 1 and "no runtime is listening" in r.stderr
+        assert r.returncode == 1
+        # the session was not accepted, and the CLI says so rather than "no runtime"
+        assert f"could not join: authentication refused or no runtime at {secured['ep']}" in (
+            r.stderr
+        )
     extra = {}
     if who == "wrong":
         extra = {"transport/auth/usrpwd/user": "operator", "transport/auth/usrpwd/password": "nope"}
@@ -128,7 +132,7 @@ def test_a_viewer_reads_status_and_state_but_its_commands_have_no_effect(secured
     assert crane("paths", *viewer).returncode == 0
     for cmd in (("estop",), ("path", "start", "demo"), ("reset",), ("path", "stop")):
         r = crane(*cmd, *viewer)
-        assert r.returncode == 1
+        assert r.returncode == 1 and "refused by its access control" in r.stderr
         assert state(secured) == "IDLE"  # refused by the runtime's ACL: never delivered
     pw = (secured["dir"] / "zenoh-viewer.password").read_text().strip()
     extra = {"transport/auth/usrpwd/user": "viewer", "transport/auth/usrpwd/password": pw}
