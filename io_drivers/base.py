@@ -60,7 +60,8 @@ class Reading:
     quality: dict[str, Quality]
 
     def usable(self, channel: str) -> bool:
-        return self.quality.get(channel, Quality.MISSING) <= Quality.DEGRADED and not math.isnan(
+        # isfinite, not only not-NaN: an infinity must never reach a block either
+        return self.quality.get(channel, Quality.MISSING) <= Quality.DEGRADED and math.isfinite(
             self.values.get(channel, math.nan)
         )
 
