@@ -62,7 +62,12 @@ def run_can_node(
                 continue
             time.sleep(max(deadline - time.monotonic_ns(), 0) / 1e9)
     finally:
-        status = {"ticks": devices.k, "late_ticks": late, "valves": devices.status()}
+        status = {
+            "ticks": devices.k,
+            "late_ticks": late,
+            "bad_frames": devices.bad_frames,
+            "valves": devices.status(),
+        }
         if summary:
             Path(summary).write_text(json.dumps(status, indent=2))
         bus.shutdown()
