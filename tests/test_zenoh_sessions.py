@@ -106,6 +106,10 @@ class FakeEmulator:
         base = key("hmf1", "emulator")
         self.token = self.session.liveliness().declare_token(f"{base}/alive")
         self.pub = self.session.declare_publisher(f"{base}/sensors")
+        self.valves: list[dict] = []
+        self.sub = self.session.declare_subscriber(
+            f"{base}/valves", lambda s: self.valves.append(json.loads(s.payload.to_bytes()))
+        )
         self.channels = CHANNELS
         self.value = value
         self.stop = threading.Event()
@@ -202,7 +206,10 @@ def test_a_non_emulator_identity_cannot_put_sensors_into_the_hal(creds, acl):
     impostor can link at all): the emulator's samples arrive, an operator's never do."""
     emu_ep, hal_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
     extra = hal_extra(creds) if acl else creds("runtime", dictionary=True)
-    emu = FakeEmulator(emu_ep, creds("emulator", dictionary=True), value=1.0)
+    emu_extra = creds("emulator", dictionary=True)
+    if acl:  # as the emulator node runs with the same auth section: the listener's ACL
+        emu_extra["access_control"] = role_acl(ROLES)
+    emu = FakeEmulator(emu_ep, emu_extra, value=1.0)
     hal = zenoh.open(zenoh_config(listen=[hal_ep], connect=[emu_ep], extra=extra))
     imp = zenoh.open(zenoh_config(connect=[hal_ep], extra=creds("operator")))
     try:
@@ -226,3 +233,75 @@ def test_a_non_emulator_identity_cannot_put_sensors_into_the_hal(creds, acl):
         imp.close()
         hal.close()
         emu.close()
+
+
+def test_only_the_runtime_identity_puts_valves_into_the_emulator(creds):
+    """The emulator node's listening session with the role ACL: valves from the runtime's HAL
+    session arrive, an operator's do not; the operator cannot query the emulator either."""
+    emu_ep = f"tcp/127.0.0.1:{free_port()}"
+    emu = FakeEmulator(
+        emu_ep, {**creds("emulator", dictionary=True), "access_control": role_acl(ROLES)}
+    )
+    emu.session.declare_queryable(
+        key("hmf1", "emulator", "*"), lambda q: (q.reply(q.key_expr, "{}"), q.drop())
+    )
+    hal = zenoh.open(zenoh_config(connect=[emu_ep], extra=hal_extra(creds)))
+    op = zenoh.open(zenoh_config(connect=[emu_ep], extra=creds("operator")))
+    try:
+        valves = key("hmf1", "emulator", "valves")
+        deadline = time.monotonic() + 5
+        while not (list(hal.info.peers_zid()) and list(op.info.peers_zid())):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        time.sleep(0.3)
+        for _ in range(10):
+            hal.put(valves, json.dumps({"seq": 1, "commands": [0.1] * 5}))
+            op.put(valves, json.dumps({"seq": 2, "commands": [1.0] * 5}))
+            time.sleep(0.02)
+        time.sleep(0.3)
+        assert emu.valves and {m["seq"] for m in emu.valves} == {1}
+        assert list(hal.get(key("hmf1", "emulator", "info"), timeout=2.0))
+        assert list(op.get(key("hmf1", "emulator", "reset"), timeout=1.0)) == []
+    finally:
+        op.close()
+        hal.close()
+        emu.close()
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_zenoh_hal_and_the_emulator_node_work_under_the_role_acl(creds, mode):
+    """End to end with the real node and HAL, each with the session config its side gets:
+    the node listens with the role ACL (default deny), the HAL opens its link with the
+    factory's opener ACL. Sensors arrive, steps are answered, valves are taken."""
+    from config import Section
+    from io_drivers.factory import make_hal
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.node import EmulatorNode
+
+    emu_ep = f"tcp/127.0.0.1:{free_port()}"
+    node_extra = {**creds("emulator", dictionary=True), "access_control": role_acl(ROLES)}
+    node = EmulatorNode(CraneEmulator(), "hmf1", mode, (emu_ep,), (), 1.0, zenoh_extra=node_extra)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    runtime_extra = {**creds("runtime", dictionary=True), "access_control": role_acl(ROLES)}
+    sec = Section(
+        {"backend": "zenoh", "zenoh": {"connect": [emu_ep], "lockstep": mode == "lockstep"}},
+        "run.yaml",
+        "hal",
+    )
+    hal = make_hal(sec, "hmf1", 0.01, zenoh_extra=runtime_extra)
+    try:
+        before = listeners()
+        for _ in range(20):
+            hal.write({"slew": 0.0, "main": 0.0, "knuckle": 0.0, "telescope": 0.0, "winch": 0.0})
+            time.sleep(0.01)
+        r = hal.read()
+        assert r.usable("main_stroke") and abs(r.values["main_stroke"] - 1.30) < 0.01
+        assert listeners() == before
+    finally:
+        hal.close()
+        node.stop()  # and a query, which a lockstep node waits for
+        with zenoh.open(zenoh_config(connect=[emu_ep], extra=hal_extra(creds))) as s:
+            list(s.get(key("hmf1", "emulator", "shutdown"), timeout=2.0))
+        thread.join(timeout=10)
+    assert not thread.is_alive()
