@@ -258,10 +258,11 @@ def zenoh_auth(sec: Section, base: Path) -> dict:
     """Zenoh user/password authentication and role-based access control, as config paths.
 
     Keys: ``user`` (this side's identity), ``password_file``, ``dictionary_file`` (the peers
-    allowed to join) and optional ``roles`` (user name -> one of ROLES; without it an identity
-    named like a role has that role). Every identity of the dictionary needs a role. The
-    result carries the default-deny ACL of a listening session; ``for_opener`` turns it into
-    the one for a session that opens its links.
+    allowed to join) and optional ``roles`` (user name -> one of ROLES). An identity named like a
+    role has that role unless ``roles`` says otherwise; every identity of the dictionary needs
+    one, so nobody joins with permissions nobody wrote down. The result carries the
+    default-deny ACL of a listening session; ``for_opener`` turns it into the one for a session
+    that opens its links.
     """
     sec.reject_unknown(("user", "password_file", "dictionary_file", "roles"))
     user = sec.string("user")
@@ -271,8 +272,10 @@ def zenoh_auth(sec: Section, base: Path) -> dict:
     for k, f in (("password_file", pw_file), ("dictionary_file", dict_file)):
         try:
             texts[k] = f.read_text()
-        except OSError as exc:
-            reason = "not found" if isinstance(exc, FileNotFoundError) else exc.strerror
+        except (OSError, UnicodeDecodeError) as exc:
+            reason = getattr(exc, "strerror", None) or str(exc)
+            if isinstance(exc, FileNotFoundError):
+                reason = "not found"
             raise sec.error(k, f"file {f}: {reason}") from None
     password = texts["password_file"].strip()
     if not password:
@@ -280,15 +283,13 @@ def zenoh_auth(sec: Section, base: Path) -> dict:
     users = read_dictionary(dict_file)
     if not users or any(not u for u in users):
         raise sec.error("dictionary_file", f"file {dict_file}: expected user:password lines")
+    roles = {u: u for u in users if u in ROLES}  # named like a role: that role
     if sec.has("roles"):
         r = sec.section("roles")
-        roles = {}
         for name in r.names():
             roles[name] = r.string(name, choices=ROLES)
             if name not in users:
                 raise r.error(name, f"identity {name!r} is not in the dictionary {dict_file}")
-    else:
-        roles = {u: u for u in users if u in ROLES}
     missing = [u for u in users if u not in roles]
     if missing:
         raise sec.error(

@@ -234,3 +234,14 @@ def test_an_unreadable_or_empty_password_file_is_a_config_error(tmp_path):
     (tmp_path / "zenoh-runtime.password").unlink()
     with pytest.raises(ConfigError, match=r"password_file: file .*: not found"):
         zenoh_auth(sec, f)
+
+
+def test_identities_named_like_a_role_keep_it_beside_a_roles_mapping(tmp_path):
+    from config.bus import zenoh_auth
+
+    sec, f = write_auth(tmp_path, "roles: {ops2: viewer, operator: viewer}\n")
+    subjects = zenoh_auth(sec, f)["access_control"]["subjects"]
+    assert {s["id"]: s["usernames"] for s in subjects} == {
+        "runtime": ["runtime"],
+        "viewer": ["operator", "ops2"],  # the mapping overrides the name
+    }

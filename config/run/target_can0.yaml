@@ -12,6 +12,10 @@ hal:
 # only the identities in the dictionary (user:password lines: the operator consoles and this
 # runtime) can join; a session with a wrong or missing credential gets no command through and
 # sees no telemetry. Create the files with deploy/make-credentials.sh.
+# Each identity has a role, enforced by Zenoh's access control (default deny): an operator may
+# command (path_start, path_stop, estop, reset, set_param) and read; a viewer reads state,
+# status and paths only. An identity named like a role (runtime, operator, viewer) has it;
+# give other names theirs under roles, e.g. roles: {console-2: operator, panel: viewer}.
 zenoh:
   listen: ["tcp/0.0.0.0:7450"]
   auth:
