@@ -245,3 +245,11 @@ def test_identities_named_like_a_role_keep_it_beside_a_roles_mapping(tmp_path):
         "runtime": ["runtime"],
         "viewer": ["operator", "ops2"],  # the mapping overrides the name
     }
+
+
+def test_an_auth_file_of_its_own_gives_the_same_session_config(tmp_path):
+    """load_zenoh_auth: the auth section as a file of its own (for `crane emulator`)."""
+    from config.bus import load_zenoh_auth, zenoh_auth
+
+    sec, f = write_auth(tmp_path, "roles: {ops2: emulator}\n")
+    assert load_zenoh_auth(f) == zenoh_auth(sec, f)
