@@ -22,8 +22,12 @@ def make_hal(
     crane_id: str = "hmf1",
     period_s: float = 0.01,
     zenoh_extra: dict | None = None,
+    crane=None,
 ):
     """``sec`` is the run config's ``hal:`` section; errors name the file and key.
+
+    ``crane`` (a ``CraneConfig``) sets the physical ranges a sensor value must lie in
+    (``io_drivers.base.plausible_ranges``); without it the default crane file's.
 
     ``zenoh_extra`` is the run config's Zenoh authentication and access control
     (``RunConfig.zenoh_extra``); the zenoh backend's session uses it, as a session that opens
@@ -33,6 +37,7 @@ def make_hal(
     if backend == "sim":
         return _sim(sec)
     if backend == "zenoh":
+        from io_drivers.base import plausible_ranges
         from io_drivers.zenoh_hal import ZenohHal
 
         z = sec.section("zenoh")
@@ -49,6 +54,7 @@ def make_hal(
             stale_periods=z.number("stale_periods", 3.0, lo=1.0),
             connect_timeout_s=z.number("connect_timeout_s", 30.0, lo=0.1),
             zenoh_extra=for_opener(zenoh_extra) if zenoh_extra else None,
+            ranges=plausible_ranges(crane) if crane is not None else None,
         )
     return _can(sec)
 

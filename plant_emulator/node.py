@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -344,10 +345,25 @@ def main(argv: list[str] | None = None) -> int:
         "--can-option", action="append", default=[], help="KEY=VALUE python-can bus option"
     )
     ap.add_argument("--summary", help="--transport can: write the valve counters here on exit")
+    ap.add_argument(
+        "--auth", help="YAML file with a Zenoh auth section (user, password_file, dictionary_file)"
+    )
     ap.add_argument("--payload-mass", type=float, default=None)
     ap.add_argument("--wire-length", type=float, default=None)
     args = ap.parse_args(argv)
     listen = args.listen or ([] if args.connect else [DEFAULT_ENDPOINT])
+    extra = None
+    if args.auth:
+        from config import ConfigError
+        from config.bus import for_opener, load_zenoh_auth
+
+        try:
+            extra = load_zenoh_auth(args.auth)
+        except ConfigError as exc:
+            print(f"crane emulator: {exc}", file=sys.stderr)
+            return 1
+        if not listen:  # a node that only connects cannot tell who it reached
+            extra = for_opener(extra)
     emu = CraneEmulator(load_emulator(args.config))
     emu.reset(payload_mass=args.payload_mass, wire_length=args.wire_length)
     if args.transport == "can":
@@ -361,7 +377,13 @@ def main(argv: list[str] | None = None) -> int:
             emu, args.can_interface, args.can_channel, options, args.command_timeout, args.summary
         )
     node = EmulatorNode(
-        emu, args.id, args.mode, tuple(listen), tuple(args.connect), args.command_timeout
+        emu,
+        args.id,
+        args.mode,
+        tuple(listen),
+        tuple(args.connect),
+        args.command_timeout,
+        zenoh_extra=extra,
     )
     print(
         f"emulator node crane/{args.id}/emulator/* ({args.mode}) on {listen or args.connect}",

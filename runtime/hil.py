@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from config import ConfigError
+from config.bus import endpoints
 from runtime.run_config import load_run_config
 
 NETNS_ENV = "CRANE_HIL_NETNS"
@@ -59,7 +60,7 @@ def emulator_command(rc, extra: list[str]) -> list[str]:
             cmd += ["--can-option", f"{k}={v}"]
     elif backend == "zenoh":
         z = hal.section("zenoh")
-        for ep in z.raw("connect", []):
+        for ep in endpoints(z, "connect"):
             cmd += ["--listen", ep]
         if z.boolean("lockstep", False):
             cmd += ["--mode", "lockstep"]

@@ -96,7 +96,7 @@ class RuntimeService:
         bit for bit); otherwise an existing recording is never opened."""
         self.rc = rc
         self.cfg = cfg = rc.controller
-        self.hal = make_hal(rc.hal, rc.crane_id, cfg.ts)
+        self.hal = make_hal(rc.hal, rc.crane_id, cfg.ts, rc.zenoh_extra or None, cfg.crane)
         clock = SimulatedClock() if rc.clock == "simulated" else MonotonicClock()
         self.io = HalIO(self.hal, cfg.inputs, cfg.outputs)
         self.loop = ControlLoop(cfg, self.io, clock)

@@ -278,3 +278,17 @@ def test_realtime_node_stops_cleanly_on_a_signal(signum):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_bad_auth_file_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "auth.yaml"
+    bad.write_text("user: emulator\npassword_file: nowhere\n")
+    for f in (tmp_path / "missing.yaml", bad):
+        r = subprocess.run(
+            [sys.executable, "-m", "runtime.cli", "emulator", "--auth", str(f)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 1 and r.stderr.startswith("crane emulator: "), r.stderr
+        assert "Traceback" not in r.stderr
