@@ -14,6 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
+from contracts.signals import check_pose
 from plant_emulator import kernel as K
 from plant_emulator import layout as L
 from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
@@ -290,7 +291,8 @@ class CraneEmulator:
     ) -> None:
         """Put the crane at rest in ``pose`` (actuator space), holding its load statically."""
         crane = self.params.crane
-        pose = {**DEFAULT_POSE, **(pose or {})}
+        # an unknown actuator or a non-number is refused, never ignored
+        pose = {**DEFAULT_POSE, **check_pose({} if pose is None else pose)}
         q = []
         for a in ACTUATORS:
             v = float(pose[a])

@@ -8,19 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from contracts.signals import SIGNAL_CHANNELS
 from plant_emulator.model import COMMANDS, CraneEmulator
-
-# chain input signal -> sensor channel
-SIGNAL_CHANNELS = {
-    "x_slew": "slew_angle",
-    "x_main": "main_stroke",
-    "x_knuckle": "knuckle_stroke",
-    "x_telescope": "telescope_stroke",
-    "alpha": "imu_alpha",
-    "beta": "imu_beta",
-    "wire_length": "wire_length",
-    **{f"p_{a}_{s}": f"p_{a}_{s}" for a in ("slew", "main", "knuckle", "telescope") for s in "ab"},
-}
 
 
 class EmulatorPlant:

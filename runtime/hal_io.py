@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from contracts.signals import SIGNAL_CHANNELS
 from io_drivers.base import Quality
-from plant_emulator.sim_plant import SIGNAL_CHANNELS
 
 
 class HalIO:
