@@ -31,10 +31,97 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {message}")
 
 
+# Bounds on what the loader accepts at all. Our files are a few KiB and a few levels deep; the
+# bounds keep a hostile or corrupted file from reaching code that recurses or copies per node.
+MAX_FILE_BYTES = 1 << 20
+MAX_DEPTH = 64  # nesting of mappings and lists
+_MAX_INT_BITS = 14_000  # about 4200 digits: larger ints cannot even be printed (3.11 limit)
+
+
+def show(value: Any, limit: int = 80) -> str:
+    """``repr`` for error messages: bounded in length and never raising (huge ints)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        try:
+            return f"an integer of {len(str(abs(value)))} digits"
+        except ValueError:  # beyond what str() converts
+            return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
+    return text if len(text) <= limit else f"{text[: limit - 5]}...{text[-2:]}"
+
+
+def _key_text(name: Any) -> str:
+    return name if isinstance(name, str) else show(name)
+
+
+class _DuplicateKey(yaml.constructor.ConstructorError):
+    def __init__(self, key: Any, first: yaml.Mark, again: yaml.Mark) -> None:
+        super().__init__(None, None, "duplicate key", again)
+        self.key = _key_text(key)
+        self.first_line = first.line + 1
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads 1.0e9 as a float (YAML 1.1 would need 1.0e+9)."""
+    """SafeLoader that reads 1.0e9 as a float (YAML 1.1 would need 1.0e+9) and refuses what
+    would otherwise be misread or crash later: duplicate keys (the last would win silently),
+    aliases (shared or self-containing structures), nesting deeper than MAX_DEPTH."""
+
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent):
+            raise yaml.composer.ComposerError(
+                None, None, "aliases (*name) are not accepted in config files", event.start_mark
+            )
+        if self._depth >= MAX_DEPTH:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested deeper than {MAX_DEPTH} levels", event.start_mark
+            )
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_object(self, node: Any, deep: bool = False) -> Any:
+        # a constructor's own ValueError (a bad date, an int of 5000 digits) gets its line
+        try:
+            return super().construct_object(node, deep)
+        except yaml.YAMLError:
+            raise
+        except (ValueError, OverflowError, TypeError) as exc:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read value: {exc}", node.start_mark
+            ) from None
+
+    def construct_yaml_int(self, node: Any) -> int:
+        value = super().construct_yaml_int(node)
+        if value.bit_length() > _MAX_INT_BITS:
+            raise yaml.constructor.ConstructorError(
+                None, None, "integer too large", node.start_mark
+            )
+        return value
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, yaml.Mark] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # a merge (<<) is resolved by SafeLoader: explicit keys win
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node.start_mark)
+                except TypeError:
+                    continue  # unhashable: SafeLoader refuses it with its line
+                if first is not key_node.start_mark:
+                    raise _DuplicateKey(key, first, key_node.start_mark)
+        return super().construct_mapping(node, deep)
 
 
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(
@@ -49,26 +136,56 @@ _Loader.add_implicit_resolver(
 )
 
 
-def load_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; syntax errors are reported with their line and column."""
-    path = Path(path)
+def read_text(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> str:
+    """A config file's text: at most ``max_bytes``, UTF-8; every failure is a ConfigError."""
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            data = f.read(max_bytes + 1)
     except OSError as exc:
         raise ConfigError(path, "", f"cannot read: {exc.strerror or exc}") from None
-    return parse_yaml(text, path)
+    except ValueError as exc:  # a NUL in the name
+        raise ConfigError(show(str(path)), "", f"cannot read: {exc}") from None
+    if len(data) > max_bytes:
+        raise ConfigError(path, "", f"larger than {max_bytes} bytes")
+    return decode_text(data, path)
+
+
+def decode_text(data: bytes, path: str | Path) -> str:
+    """UTF-8 text of a config; a bad byte is reported with its line, never a traceback."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            path, "", f"line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x})"
+        ) from None
+
+
+def load_yaml(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> Any:
+    """Parse a YAML file; syntax errors are reported with their line and column."""
+    return parse_yaml(read_text(path, max_bytes), path)
 
 
 def parse_yaml(text: str, path: str | Path) -> Any:
     """Parse YAML text that came from ``path`` (for the error messages)."""
     try:
         return yaml.load(text, Loader=_Loader)
+    except _DuplicateKey as exc:
+        mark = exc.problem_mark
+        raise ConfigError(
+            path,
+            exc.key,
+            f"line {mark.line + 1}, column {mark.column + 1}: duplicate key "
+            f"(first at line {exc.first_line}); a repeated key is refused, not overwritten",
+        ) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         pos = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         raise ConfigError(path, "", f"{pos}invalid YAML: {exc.problem}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(path, "", f"invalid YAML: {exc}") from None
+        raise ConfigError(path, "", f"invalid YAML: {show(str(exc), 200)}") from None
+    except RecursionError:  # a last resort: MAX_DEPTH stops nesting long before this
+        raise ConfigError(path, "", "invalid YAML: nested too deeply") from None
 
 
 class Section:
@@ -81,7 +198,8 @@ class Section:
         self.file = file
         self.key = key
 
-    def _path(self, name: str) -> str:
+    def _path(self, name: Any) -> str:
+        name = _key_text(name)
         return f"{self.key}.{name}" if self.key else name
 
     def error(self, name: str, message: str) -> ConfigError:
@@ -113,31 +231,31 @@ class Section:
     ) -> float:
         value = self.raw(name, default)
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(name, f"expected a number, got {value!r}")
-        v = float(value)
+            raise self.error(name, f"expected a number, got {show(value)}")
+        v = _float(value)
         if not math.isfinite(v) or (v <= lo if lo_open else v < lo) or v > hi:
             left = "(" if lo_open else "["
-            raise self.error(name, f"expected a number in {left}{lo:g}, {hi:g}], got {value!r}")
+            raise self.error(name, f"expected a number in {left}{lo:g}, {hi:g}], got {show(value)}")
         return v
 
     def integer(self, name: str, default: Any = ..., lo: int = 0, hi: int = 2**62) -> int:
         value = self.raw(name, default)
         if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise self.error(name, f"expected an integer in [{lo}, {hi}], got {value!r}")
+            raise self.error(name, f"expected an integer in [{lo}, {hi}], got {show(value)}")
         return value
 
     def string(self, name: str, default: Any = ..., choices: tuple[str, ...] = ()) -> str:
         value = self.raw(name, default)
         if not isinstance(value, str):
-            raise self.error(name, f"expected a string, got {value!r}")
+            raise self.error(name, f"expected a string, got {show(value)}")
         if choices and value not in choices:
-            raise self.error(name, f"expected one of {', '.join(choices)}, got {value!r}")
+            raise self.error(name, f"expected one of {', '.join(choices)}, got {show(value)}")
         return value
 
     def boolean(self, name: str, default: Any = ...) -> bool:
         value = self.raw(name, default)
         if not isinstance(value, bool):
-            raise self.error(name, f"expected true or false, got {value!r}")
+            raise self.error(name, f"expected true or false, got {show(value)}")
         return value
 
     def numbers(self, name: str, length: int | None = None) -> list[float]:
@@ -145,15 +263,26 @@ class Section:
         if not isinstance(value, list) or not all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
-            raise self.error(name, f"expected a list of numbers, got {value!r}")
+            raise self.error(name, f"expected a list of numbers, got {show(value)}")
         if length is not None and len(value) != length:
             raise self.error(name, f"expected {length} numbers, got {len(value)}")
-        return [float(v) for v in value]
+        out = [_float(v) for v in value]
+        if not all(math.isfinite(v) for v in out):
+            raise self.error(name, f"expected finite numbers, got {show(value)}")
+        return out
 
     def reject_unknown(self, allowed: tuple[str, ...]) -> None:
         for name in self.data:
             if name not in allowed:
-                raise self.error(str(name), f"unknown key (allowed: {', '.join(allowed)})")
+                raise self.error(name, f"unknown key (allowed: {', '.join(allowed)})")
+
+
+def _float(value: int | float) -> float:
+    """float() that gives inf for an int beyond the float range instead of OverflowError."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 @dataclass(frozen=True)
@@ -294,6 +423,16 @@ def crane_of(root: Section, base: Path, default: Any = ...) -> CraneConfig:
     """The crane file a config names under ``crane:``: next to the config, or in config/."""
     ref = root.string("crane", default)
     for candidate in (base.parent / ref, CONFIG_DIR / ref):
-        if candidate.exists():
+        if is_file(candidate):
             return load_crane(candidate)
-    raise root.error("crane", f"crane file {ref!r} not found next to the config or in {CONFIG_DIR}")
+    raise root.error(
+        "crane", f"crane file {show(ref)} not found next to the config or in {CONFIG_DIR}"
+    )
+
+
+def is_file(path: Path) -> bool:
+    """Path.is_file() that says False for a name the OS refuses (NUL, too long) too."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
