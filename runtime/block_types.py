@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from config import ConfigError, CraneConfig, Section
+from config import ConfigError, CraneConfig, Section, is_file, show
 from control_blocks.adaptive import DifferentialAdaptiveFeedforward
 from control_blocks.anti_swing import AntiSwingVelocity
 from control_blocks.arithmetic import Saturation, WeightedSum
@@ -96,10 +96,10 @@ def _adaptive(p: Section, axis: str | None, ctx: BuildContext) -> DifferentialAd
         freeze=p.boolean("freeze", False),
     )
     block.state_file = p.string("state_file", None) if p.has("state_file") else None
-    if block.state_file and Path(block.state_file).exists():
+    if block.state_file and is_file(Path(block.state_file)):
         try:
             block.load(block.state_file)
-        except ValueError as exc:
+        except (OSError, ValueError) as exc:
             raise p.error("state_file", str(exc)) from None
     return block
 
@@ -135,42 +135,96 @@ def _high_pass(p: Section, axis: str | None, ctx: BuildContext) -> HighPass:
     return HighPass(ctx.ts, tf=tf, wf=wf)
 
 
-BLOCK_TYPES: dict[str, Builder] = {
-    "path_generator": _path_generator,
-    "position_feedforward": _position_feedforward,
-    "position_feedback": _position_feedback,
-    "adaptive_feedforward": _adaptive,
-    "anti_swing": _anti_swing,
-    "deadband": _deadband(DeadbandCompensation),
-    "deadband_continuous": _deadband(ContinuousDeadbandCompensation),
-    "high_pass": _high_pass,
-    "low_pass": lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf")),
-    "band_pass_adaptive": lambda p, axis, ctx: AdaptiveBandPass(
-        ctx.ts, p.number("wf_min", 0.1), p.number("wf_max", 1000.0)
+@dataclass(frozen=True)
+class BlockType:
+    """How a block type is built, the parameters it reads and whether it takes an ``axis:``."""
+
+    build: Builder
+    params: tuple[str, ...]
+    axis: bool = False
+
+
+_INTEGRATOR = ("initial", "lower", "upper", "leak_tc")
+_DEADBAND = ("u_out", "u_in", "transition")
+
+BLOCK_TYPES: dict[str, BlockType] = {
+    "path_generator": BlockType(_path_generator, ("axes", "u_threshold")),
+    "position_feedforward": BlockType(
+        _position_feedforward, ("kp", "kff_out", "kff_in", "u_max"), axis=True
     ),
-    "integrator": lambda p, axis, ctx: BackwardEulerIntegrator(ctx.ts, **_integrator_params(p)),
-    "conditional_integrator": lambda p, axis, ctx: ConditionalIntegrator(
-        ctx.ts, p.number("u_limit", 0.99), **_integrator_params(p)
+    "position_feedback": BlockType(_position_feedback, ("kp",), axis=True),
+    "adaptive_feedforward": BlockType(
+        _adaptive,
+        ("rule", "gamma", "z_out", "z_in", "z_min", "z_max", "k_tanh", "freeze", "state_file"),
     ),
-    "differentiator": lambda p, axis, ctx: BackwardDifference(
-        ctx.ts, p.number("wf", None) if p.has("wf") else None
+    "anti_swing": BlockType(
+        _anti_swing,
+        ("ka", "zeta", "planar", "x_t", "max_rate", "max_slew_rate", "det_full"),
     ),
-    "sum": lambda p, axis, ctx: WeightedSum(p.numbers("weights")),
-    "saturation": lambda p, axis, ctx: Saturation(p.number("lower", -1.0), p.number("upper", 1.0)),
+    "deadband": BlockType(_deadband(DeadbandCompensation), _DEADBAND, axis=True),
+    "deadband_continuous": BlockType(
+        _deadband(ContinuousDeadbandCompensation), _DEADBAND, axis=True
+    ),
+    "high_pass": BlockType(_high_pass, ("tf", "wf")),
+    "low_pass": BlockType(lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf")), ("wf",)),
+    "band_pass_adaptive": BlockType(
+        lambda p, axis, ctx: AdaptiveBandPass(
+            ctx.ts, p.number("wf_min", 0.1), p.number("wf_max", 1000.0)
+        ),
+        ("wf_min", "wf_max"),
+    ),
+    "integrator": BlockType(
+        lambda p, axis, ctx: BackwardEulerIntegrator(ctx.ts, **_integrator_params(p)), _INTEGRATOR
+    ),
+    "conditional_integrator": BlockType(
+        lambda p, axis, ctx: ConditionalIntegrator(
+            ctx.ts, p.number("u_limit", 0.99), **_integrator_params(p)
+        ),
+        ("u_limit", *_INTEGRATOR),
+    ),
+    "differentiator": BlockType(
+        lambda p, axis, ctx: BackwardDifference(
+            ctx.ts, p.number("wf", None) if p.has("wf") else None
+        ),
+        ("wf",),
+    ),
+    "sum": BlockType(lambda p, axis, ctx: WeightedSum(p.numbers("weights")), ("weights",)),
+    "saturation": BlockType(
+        lambda p, axis, ctx: Saturation(p.number("lower", -1.0), p.number("upper", 1.0)),
+        ("lower", "upper"),
+    ),
 }
 
 
 def build_block(
-    type_name: str, params: Section, axis: str | None, ctx: BuildContext, where: Section
+    type_name: str,
+    params: Section,
+    axis: str | None,
+    ctx: BuildContext,
+    where: Section,
+    name: str = "",
 ) -> Any:
-    """Build one block; constructor errors become ConfigErrors naming the file and key."""
-    if type_name not in BLOCK_TYPES:
+    """Build one block; constructor errors become ConfigErrors naming the file and key.
+
+    A parameter the type does not read is refused (a misspelt gain would otherwise be
+    ignored and the crane file's value used in silence), as is an ``axis:`` on a type that
+    takes none.
+    """
+    kind = BLOCK_TYPES.get(type_name) if isinstance(type_name, str) else None
+    if kind is None:
         raise where.error(
-            "type", f"unknown block type {type_name!r} (known: {', '.join(BLOCK_TYPES)})"
+            "type", f"unknown block type {show(type_name)} (known: {', '.join(BLOCK_TYPES)})"
         )
+    block = f"block {name!r} ({type_name})" if name else f"block type {type_name}"
+    for key in params.names():
+        if key not in kind.params:
+            known = ", ".join(kind.params) or "none"
+            raise params.error(key, f"unknown parameter of {block} (known parameters: {known})")
+    if axis is not None and not kind.axis:
+        raise where.error("axis", f"{block} takes no axis")
     try:
-        return BLOCK_TYPES[type_name](params, axis, ctx)
+        return kind.build(params, axis, ctx)
     except ConfigError:
         raise
-    except ValueError as exc:
+    except (ValueError, ArithmeticError) as exc:  # a block constructor's range check
         raise ConfigError(where.file, f"{where.key}.params", str(exc)) from None

@@ -18,9 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from config import ConfigError, CraneConfig, Section, crane_of, load_yaml
+from config import ConfigError, CraneConfig, Section, crane_of, load_yaml, show
+from contracts.signals import SIGNAL_CHANNELS, VALVES
 from runtime.block_types import BuildContext, build_block
-from runtime.rt import RtSettings
+from runtime.rt import RtSettings, parse_rt
 from runtime.scheduler import OverrunPolicy
 from runtime.timing import ExecStats
 
@@ -67,16 +68,21 @@ def _expand(entries: list, file: str) -> list[tuple[str, dict]]:
     for i, entry in enumerate(entries):
         key = f"blocks[{i}]"
         if not isinstance(entry, dict):
-            raise ConfigError(file, key, f"expected a mapping, got {entry!r}")
+            raise ConfigError(file, key, f"expected a mapping, got {show(entry)}")
         axes = entry.get("for_each")
         if axes is None:
             out.append((key, entry))
             continue
         if not isinstance(axes, list) or not all(isinstance(a, str) for a in axes):
-            raise ConfigError(file, f"{key}.for_each", f"expected a list of names, got {axes!r}")
+            raise ConfigError(
+                file, f"{key}.for_each", f"expected a list of names, got {show(axes)}"
+            )
         body = {k: v for k, v in entry.items() if k != "for_each"}
         for axis in axes:
-            out.append((f"{key}[{axis}]", _substitute(body, axis)))
+            try:
+                out.append((f"{key}[{axis}]", _substitute(body, axis)))
+            except ValueError as exc:
+                raise ConfigError(file, f"{key}[{axis}]", str(exc)) from None
     return out
 
 
@@ -84,7 +90,10 @@ def _substitute(value: Any, axis: str) -> Any:
     if isinstance(value, str):
         return value.replace("<axis>", axis)
     if isinstance(value, dict):
-        return {_substitute(k, axis): _substitute(v, axis) for k, v in value.items()}
+        out = {_substitute(k, axis): _substitute(v, axis) for k, v in value.items()}
+        if len(out) != len(value):  # "a_<axis>" and "a_slew": one would silently replace the other
+            raise ValueError(f"two keys become one when <axis> is {axis!r}: {show(list(value))}")
+        return out
     if isinstance(value, list):
         return [_substitute(v, axis) for v in value]
     return value
@@ -112,20 +121,24 @@ def load_controller(path: str | Path) -> ControllerConfig:
     period_ms = root.number("period_ms", 10.0, lo=0.1, hi=1000.0)
     sched = root.section("scheduler") if root.has("scheduler") else Section({}, file, "scheduler")
     sched.reject_unknown(("overrun_policy", "max_consecutive_overruns", "warmup_ticks"))
-    rt = root.section("rt") if root.has("rt") else Section({}, file, "rt")
-    rt.reject_unknown(("enabled", "priority", "lock_memory", "cpus", "freeze_gc"))
-    cpus = rt.raw("cpus", [])
-    if not isinstance(cpus, list) or not all(isinstance(c, int) and c >= 0 for c in cpus):
-        raise rt.error("cpus", f"expected a list of CPU numbers, got {cpus!r}")
+    rt = parse_rt(root.section("rt")) if root.has("rt") else RtSettings()
     inputs = root.raw("inputs")
     outputs = root.raw("outputs")
     for key, names in (("inputs", inputs), ("outputs", outputs)):
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-            raise root.error(key, f"expected a list of signal names, got {names!r}")
+            raise root.error(key, f"expected a list of signal names, got {show(names)}")
         if len(set(names)) != len(names):
-            raise root.error(key, f"duplicate signal names in {names}")
+            raise root.error(key, f"duplicate signal names in {show(names)}")
     if any("@" in n for n in inputs):
-        raise root.error("inputs", f"signal names may not contain '@' ({inputs})")
+        raise root.error("inputs", f"signal names may not contain '@' ({show(inputs)})")
+    # every input must have a sensor channel: found here, not when the HAL opens at start
+    for k, name in enumerate(inputs):
+        if name not in SIGNAL_CHANNELS:
+            raise root.error(
+                f"inputs[{k}]",
+                f"no sensor channel for chain input {show(name)} "
+                f"(known inputs: {', '.join(SIGNAL_CHANNELS)})",
+            )
     entries = root.raw("blocks")
     if not isinstance(entries, list) or not entries:
         raise root.error("blocks", "expected a non-empty list of blocks")
@@ -143,13 +156,7 @@ def load_controller(path: str | Path) -> ControllerConfig:
             max_consecutive_overruns=sched.integer("max_consecutive_overruns", 5, lo=1, hi=10_000),
             warmup_ticks=sched.integer("warmup_ticks", 100, lo=0, hi=1_000_000),
         ),
-        rt=RtSettings(
-            enabled=rt.boolean("enabled", False),
-            priority=rt.integer("priority", 80, lo=1, hi=99),
-            lock_memory=rt.boolean("lock_memory", True),
-            cpus=tuple(cpus),
-            freeze_gc=rt.boolean("freeze_gc", True),
-        ),
+        rt=rt,
         inputs=list(inputs),
         outputs=list(outputs),
         blocks=[],
@@ -196,12 +203,58 @@ class Chain:
         for name in cfg.outputs:
             if name not in index:
                 raise root.error("outputs", f"signal {name!r} is produced by no block")
+            if name.startswith("u_") and name[2:] not in VALVES:
+                raise root.error(
+                    "outputs", f"{name!r} names no valve (valves: {', '.join(VALVES)})"
+                )
+        self._check_path_axes_reach_valves(index, root)
         self.signal_index = index
         self.signals = [0.0] * len(index)
         self.n_inputs = len(cfg.inputs)
         self._out_idx = tuple(index[n] for n in cfg.outputs)
         self.outputs = [0.0] * len(cfg.outputs)
         self._plan = tuple((n.block.step, n.in_idx, n.out_idx, n.stats) for n in self.nodes)
+
+    def _check_path_axes_reach_valves(self, index: dict[str, int], root: Section) -> None:
+        """Every axis a path generator drives must reach its valve output ``u_<axis>``.
+
+        Reached means the output depends, through the blocks (each output of a block taken to
+        depend on all its inputs) and unit delays, on that axis's reference x_ref or v_ref. A
+        chain that plans a slew but sends the slew valve nothing (or another axis's command)
+        would leave that axis unpowered or driven by the wrong law, with no error at all.
+        """
+        sources: dict[int, tuple[int, ...]] = {}  # signal -> the signals it is computed from
+        for node in self.nodes:
+            for i in node.out_idx:
+                sources[i] = node.in_idx
+        for name, i in index.items():
+            if name.endswith(PREV):
+                sources[i] = (index[name[: -len(PREV)]],)
+        for node in self.nodes:
+            if node.type != "path_generator":
+                continue
+            axes = [a.name for a in node.block.axes]
+            for k, axis in enumerate(axes):
+                valve = f"u_{axis}"
+                if valve not in self.cfg.outputs:
+                    raise root.error(
+                        "outputs",
+                        f"axis {axis!r} of path generator {node.name!r} has no valve output "
+                        f"{valve!r} (outputs: {', '.join(self.cfg.outputs)})",
+                    )
+                refs = {node.out_idx[k], node.out_idx[len(axes) + k]}
+                seen, todo = set(), [index[valve]]
+                while todo and not refs & seen:
+                    i = todo.pop()
+                    if i not in seen:
+                        seen.add(i)
+                        todo.extend(sources.get(i, ()))
+                if not refs & seen:
+                    raise root.error(
+                        "outputs",
+                        f"output {valve!r} does not depend on the {axis} reference of path "
+                        f"generator {node.name!r}: the path would not move the {axis}",
+                    )
 
     def _build_node(self, entry: dict, index: dict[str, int]) -> Node:
         sec = Section({k: v for k, v in entry.items() if k != "_key"}, self.cfg.file, entry["_key"])
@@ -211,11 +264,18 @@ class Chain:
             raise sec.error("name", f"duplicate block or signal name {name!r}")
         type_name = sec.string("type")
         axis = sec.string("axis", None) if sec.has("axis") else None
-        params_data = dict(sec.raw("params", {}) or {})
-        if type_name == "path_generator" and sec.has("axes"):
+        raw_params = sec.raw("params", None)
+        if raw_params is None:  # `params:` left empty
+            raw_params = {}
+        params_data = dict(Section(raw_params, self.cfg.file, f"{sec.key}.params").data)
+        if sec.has("axes"):
+            if type_name != "path_generator":
+                raise sec.error("axes", f"only a path_generator takes axes (block {name!r})")
+            if "axes" in params_data:
+                raise sec.error("axes", "given twice: here and under params")
             params_data["axes"] = sec.raw("axes")
         params = Section(params_data, self.cfg.file, f"{sec.key}.params")
-        block = build_block(type_name, params, axis, self.ctx, sec)
+        block = build_block(type_name, params, axis, self.ctx, sec, name)
         connect = (
             sec.section("connect") if sec.has("connect") else Section({}, self.cfg.file, sec.key)
         )
@@ -223,7 +283,7 @@ class Chain:
             if port not in block.inputs:
                 raise connect.error(
                     port,
-                    f"block {name!r} has no input {port!r} (inputs: {', '.join(block.inputs)})",
+                    f"block {name!r} has no input {show(port)} (inputs: {', '.join(block.inputs)})",
                 )
         in_idx = []
         for port in block.inputs:
@@ -241,7 +301,7 @@ class Chain:
         )
         for port in renames.names():
             if port not in block.outputs:
-                raise renames.error(port, f"block {name!r} has no output {port!r}")
+                raise renames.error(port, f"block {name!r} has no output {show(port)}")
         out_idx = []
         for port in block.outputs:
             signal = renames.string(port, f"{name}.{port}")

@@ -11,7 +11,9 @@ import ctypes
 import ctypes.util
 import gc
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+from config import Section, show
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -31,6 +33,38 @@ class RtSettings:
     lock_memory: bool = True
     cpus: tuple[int, ...] = ()
     freeze_gc: bool = True
+
+
+RT_KEYS = ("enabled", "priority", "lock_memory", "cpus", "freeze_gc")
+MAX_CPU = 1023  # CPU_SETSIZE - 1: sched_setaffinity cannot take a larger CPU number
+
+
+def parse_rt(sec: Section, base: RtSettings | None = None) -> RtSettings:
+    """The ``rt:`` section of a chain or run config; a key left out keeps ``base``'s value.
+
+    The one parser for both files (a run config's ``rt:`` overrides its chain's, key by key).
+    ``cpus`` must be a list of distinct CPU numbers: a string such as "12" is refused rather
+    than read as CPUs 1 and 2.
+    """
+    base = base or RtSettings()
+    sec.reject_unknown(RT_KEYS)
+    cpus = sec.raw("cpus", list(base.cpus))
+    if (
+        not isinstance(cpus, list)
+        or not all(type(c) is int and 0 <= c <= MAX_CPU for c in cpus)
+        or len(set(cpus)) != len(cpus)
+    ):
+        raise sec.error(
+            "cpus", f"expected a list of distinct CPU numbers 0..{MAX_CPU}, got {show(cpus)}"
+        )
+    return replace(
+        base,
+        enabled=sec.boolean("enabled", base.enabled),
+        priority=sec.integer("priority", base.priority, lo=1, hi=99),
+        lock_memory=sec.boolean("lock_memory", base.lock_memory),
+        cpus=tuple(cpus),
+        freeze_gc=sec.boolean("freeze_gc", base.freeze_gc),
+    )
 
 
 def apply_rt(settings: RtSettings) -> list[RtStep]:

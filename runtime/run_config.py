@@ -6,13 +6,17 @@ Every key is checked on load; an error names the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
-from config import Section, load_yaml
+from config import ConfigError, Section, is_file, load_yaml, show
 from config.bus import DEFAULT_RUNTIME_ENDPOINT, zenoh_auth
+from contracts.signals import check_pose
 from runtime.chain import ControllerConfig, load_controller
-from runtime.rt import RtSettings
+from runtime.rt import parse_rt
 from runtime.scheduler import OverrunPolicy
+
+CRANE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 @dataclasses.dataclass
@@ -32,23 +36,14 @@ def load_run_config(path: str | Path) -> RunConfig:
     root.reject_unknown(
         ("controller", "crane_id", "clock", "hal", "rt", "scheduler", "zenoh", "description")
     )
-    ctrl_path = (path.parent / root.string("controller")).resolve()
-    if not ctrl_path.exists():
-        raise root.error("controller", f"controller file {ctrl_path} not found")
+    ref = root.string("controller")
+    ctrl_path = path.parent / ref
+    if not is_file(ctrl_path):
+        raise root.error("controller", f"controller file {show(ref)} not found next to {path}")
+    ctrl_path = ctrl_path.resolve()
     controller = load_controller(ctrl_path)
     if root.has("rt"):
-        rt = root.section("rt")
-        rt.reject_unknown(("enabled", "priority", "lock_memory", "cpus", "freeze_gc"))
-        controller = dataclasses.replace(
-            controller,
-            rt=RtSettings(
-                enabled=rt.boolean("enabled", False),
-                priority=rt.integer("priority", 80, lo=1, hi=99),
-                lock_memory=rt.boolean("lock_memory", True),
-                cpus=tuple(rt.raw("cpus", [])),
-                freeze_gc=rt.boolean("freeze_gc", True),
-            ),
-        )
+        controller = dataclasses.replace(controller, rt=parse_rt(root.section("rt"), controller.rt))
     if root.has("scheduler"):
         sch = root.section("scheduler")
         sch.reject_unknown(("overrun_policy", "max_consecutive_overruns"))
@@ -67,18 +62,37 @@ def load_run_config(path: str | Path) -> RunConfig:
                 ),
             ),
         )
+    crane_id = root.string("crane_id", "hmf1")
+    if not CRANE_ID.fullmatch(crane_id):
+        # it becomes a Zenoh key chunk (crane/<id>/...): '/', '*', '$', '?', '#' would change
+        # which keys the runtime serves or fail only when the session opens
+        raise root.error(
+            "crane_id", f"expected 1-64 letters, digits, '_' or '-', got {show(crane_id)}"
+        )
     hal = root.section("hal")
-    hal.string("backend", choices=("sim", "zenoh", "can"))
+    backend = hal.string("backend", choices=("sim", "zenoh", "can"))
+    if backend == "sim" and hal.has("sim"):
+        sim = hal.section("sim")
+        if sim.has("pose"):
+            try:
+                check_pose(sim.raw("pose"))
+            except ValueError as exc:
+                raise sim.error("pose", str(exc)) from None
     z = root.section("zenoh") if root.has("zenoh") else Section({}, path, "zenoh")
     z.reject_unknown(("listen", "auth"))
     listen = z.raw("listen", [DEFAULT_RUNTIME_ENDPOINT])
     if not isinstance(listen, list) or not all(isinstance(e, str) for e in listen):
-        raise z.error("listen", f"expected a list of endpoints, got {listen!r}")
-    extra = zenoh_auth(z.section("auth"), path) if z.has("auth") else {}
+        raise z.error("listen", f"expected a list of endpoints, got {show(listen)}")
+    try:
+        extra = zenoh_auth(z.section("auth"), path) if z.has("auth") else {}
+    except ConfigError:
+        raise
+    except (OSError, ValueError) as exc:  # a file name the OS refuses
+        raise z.error("auth", f"cannot use the credentials files: {exc}") from None
     return RunConfig(
         file=str(path),
         controller=controller,
-        crane_id=root.string("crane_id", "hmf1"),
+        crane_id=crane_id,
         clock=root.string("clock", "realtime", choices=("realtime", "simulated")),
         hal=hal,
         zenoh_listen=listen,

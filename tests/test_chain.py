@@ -161,7 +161,7 @@ def test_prev_reference_is_the_signal_one_tick_late(tmp_path):
     in the first), even when x is computed later in the same chain."""
     data = {
         "name": "delay",
-        "inputs": ["x"],
+        "inputs": ["x_slew"],  # inputs must be sensor signals
         "outputs": ["total.y"],
         "blocks": [
             # total = x + (total of the tick before): a running sum through the delay
@@ -169,13 +169,13 @@ def test_prev_reference_is_the_signal_one_tick_late(tmp_path):
                 "name": "total",
                 "type": "sum",
                 "params": {"weights": [1.0, 1.0]},
-                "connect": {"x0": "x", "x1": "total.y@prev"},
+                "connect": {"x0": "x_slew", "x1": "total.y@prev"},
             },
             {
                 "name": "late",
                 "type": "sum",
                 "params": {"weights": [1.0]},
-                "connect": {"x0": "x@prev"},
+                "connect": {"x0": "x_slew@prev"},
             },
         ],
     }
