@@ -27,6 +27,20 @@ from enum import Enum
 
 from control_blocks.validation import ParameterError, check_positive, check_range, check_sample_time
 
+# Limits on what a path may ask of the generator (runtime/paths.py refuses a file beyond them
+# naming the key; these checks guard every other way in). start() plans every segment inside
+# one control tick, so its cost grows with the number of points: with MAX_POINTS points on 3
+# actuators it takes median 0.31-0.34 ms, p99 0.41-0.45 ms (one run with a host stall: 5 ms) on
+# the 2-core dev VM, `python -m runtime.paths`; 4e5 points took 2.7 s.
+MAX_POINTS = 64
+# Below 5 % of the rated speed the feedforward command kff v is under 4 % of the valve span
+# (main out-stroke: 30.16 s/m x 1.3 mm/s), little against the deadband compensation and the
+# feedback, and the slowest full stroke (telescope, 3.5 m at 0.05 x 0.8 x 0.1 m/s) takes 15 min.
+MIN_SPEED = 0.05
+# The longest path start() plans; the simulated runs stop at 1 h as well. 64 full-stroke
+# segments at full speed take at most about 2950 s, so it bites on slowed paths only.
+MAX_DURATION_S = 3600.0
+
 
 class PathError(ValueError):
     """A path cannot be run: a point outside an actuator's limits, or a malformed point."""
@@ -123,8 +137,8 @@ class TrapezoidalPathGenerator:
     def plan_segment(
         self, start: Sequence[float], target: Sequence[float], speed: float = 1.0
     ) -> Segment:
-        """Eq. 3.4-3.10 for one segment; ``speed`` in (0, 1] scales every velocity limit."""
-        check_range("speed", speed, 0.0, 1.0, lo_open=True)
+        """Eq. 3.4-3.10 for one segment; ``speed`` in [MIN_SPEED, 1] scales every velocity limit."""
+        check_range("speed", speed, MIN_SPEED, 1.0)
         t_hat, t_ramp, dxs, dirs = [], [], [], []
         for i in range(self.n):
             delta = float(target[i]) - float(start[i])
@@ -168,13 +182,15 @@ class TrapezoidalPathGenerator:
         """Check every point against the limits, then plan all segments from ``start``."""
         if not points:
             raise PathError("a path needs at least one point")
+        if len(points) > MAX_POINTS:
+            raise PathError(f"a path has at most {MAX_POINTS} points, got {len(points)}")
         if speeds is not None and len(speeds) != len(points):
             raise PathError(f"{len(speeds)} speed factors given for {len(points)} points")
         for k, p in enumerate(points):
             self.check_point(k, p)
         for k, s in enumerate(speeds or ()):
-            if not (isinstance(s, int | float) and 0.0 < s <= 1.0):
-                raise PathError(f"point {k}: speed factor must be in (0, 1], got {s!r}")
+            if not (isinstance(s, int | float) and MIN_SPEED <= s <= 1.0):
+                raise PathError(f"point {k}: speed factor must be in [{MIN_SPEED:g}, 1], got {s!r}")
         if len(start) != self.n:
             raise PathError(f"start: expected {self.n} values, got {len(start)}")
         segments = []
@@ -183,6 +199,9 @@ class TrapezoidalPathGenerator:
             seg = self.plan_segment(previous, p, 1.0 if speeds is None else float(speeds[k]))
             segments.append(seg)
             previous = seg.target
+        total = sum(seg.duration for seg in segments)
+        if total > MAX_DURATION_S:
+            raise PathError(f"the path would take {total:.0f} s, more than {MAX_DURATION_S:g} s")
         return segments
 
     # ---- commands (take effect at the next step) -----------------------------------------

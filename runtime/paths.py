@@ -6,8 +6,20 @@
       - {slew: 0.5, main: 1.45, knuckle: 1.75, speed: 0.5}
 
 A point may leave an actuator out (it then stays where the previous point left it) and may
-carry ``speed`` in (0, 1] to scale that segment's velocity limits. Errors name the file, the
+carry ``speed`` in [0.05, 1] to scale that segment's velocity limits. Errors name the file, the
 point, the actuator and the limit; malformed YAML is refused with its line number.
+
+Limits (the same for a file and for path text an operator sends over the network), so a path
+can neither stall the control tick that plans it nor run for days:
+
+- ``MAX_PATH_BYTES`` (256 KiB) of YAML text;
+- ``MAX_POINTS`` points (64): planning happens inside one 10 ms tick, see
+  ``control_blocks.path_generator`` for the measured cost, or run ``python -m runtime.paths``;
+- ``speed`` at least ``MIN_SPEED`` (0.05), the reason is given there too;
+- at most ``MAX_DURATION_S`` (1 h) of planned motion. Here the duration is counted from the
+  points alone (an actuator a point names for the first time is taken to start there, since
+  the measured start is not known yet): a lower bound, so what is refused is surely too long;
+  the generator checks the exact duration again when the path starts.
 """
 
 from __future__ import annotations
@@ -15,7 +27,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from config import ConfigError, CraneConfig, Section, load_yaml, parse_yaml
+from config import ConfigError, CraneConfig, Section, decode_text, load_yaml, parse_yaml, show
+from control_blocks.path_generator import (
+    MAX_DURATION_S,
+    MAX_POINTS,
+    MIN_SPEED,
+    TrapezoidalPathGenerator,
+)
+
+MAX_PATH_BYTES = 256 * 1024
 
 
 @dataclass(frozen=True)
@@ -35,41 +55,119 @@ class PathSpec:
 
 
 def load_path(
-    path: str | Path, crane: CraneConfig, axes: tuple[str, ...], text: str | None = None
+    path: str | Path, crane: CraneConfig, axes: tuple[str, ...], text: str | bytes | None = None
 ) -> PathSpec:
     """Load and check a path file (or ``text``, a path file's content, named ``path``)."""
-    data = load_yaml(path) if text is None else parse_yaml(text, path)
+    if text is None:
+        data = load_yaml(path, MAX_PATH_BYTES)
+    else:
+        raw = text if isinstance(text, bytes) else text.encode("utf-8", "surrogatepass")
+        if len(raw) > MAX_PATH_BYTES:
+            raise ConfigError(path, "", f"path text larger than {MAX_PATH_BYTES} bytes")
+        data = parse_yaml(decode_text(raw, path) if isinstance(text, bytes) else text, path)
     root = Section(data, path)
     root.reject_unknown(("name", "description", "points"))
     raw_points = root.raw("points")
     if not isinstance(raw_points, list) or not raw_points:
         raise root.error("points", "expected a non-empty list of points")
+    if len(raw_points) > MAX_POINTS:
+        raise root.error(
+            "points",
+            f"{len(raw_points)} points, at most {MAX_POINTS} (a path is planned within one "
+            "control tick)",
+        )
+    name = root.string("name", Path(path).stem)
+    if root.has("description"):
+        root.string("description")
     points, speeds = [], []
     for k, raw in enumerate(raw_points):
         p = Section(raw, path, f"points[{k}]")
         for key in p.names():
             if key != "speed" and key not in axes:
                 raise p.error(
-                    key, f"actuator {key!r} is not driven by this controller ({', '.join(axes)})"
+                    key,
+                    f"actuator {show(key)} is not driven by this controller ({', '.join(axes)})",
                 )
         row: list[float | None] = []
-        for name in axes:
-            if not p.has(name):
+        for axis in axes:
+            if not p.has(axis):
                 row.append(None)
                 continue
-            v = p.number(name)
-            spec = crane.actuators[name]
+            v = p.number(axis)
+            spec = crane.actuators[axis]
             if v < spec.lower:
                 raise p.error(
-                    name, f"{v:g} {spec.unit} is below the {name} limit {spec.lower:g} {spec.unit}"
+                    axis, f"{v:g} {spec.unit} is below the {axis} limit {spec.lower:g} {spec.unit}"
                 )
             if v > spec.upper:
                 raise p.error(
-                    name, f"{v:g} {spec.unit} is above the {name} limit {spec.upper:g} {spec.unit}"
+                    axis, f"{v:g} {spec.unit} is above the {axis} limit {spec.upper:g} {spec.unit}"
                 )
             row.append(v)
         points.append(row)
-        speeds.append(p.number("speed", 1.0, lo=0.0, hi=1.0, lo_open=True))
+        speeds.append(p.number("speed", 1.0, lo=MIN_SPEED, hi=1.0))
     if all(v is None for v in points[0]):
         raise ConfigError(path, "points[0]", "names no actuator")
-    return PathSpec(root.string("name", Path(path).stem), tuple(axes), points, speeds)
+    _check_duration(path, crane, axes, points, speeds)
+    return PathSpec(name, tuple(axes), points, speeds)
+
+
+def _check_duration(
+    path: str | Path,
+    crane: CraneConfig,
+    axes: tuple[str, ...],
+    points: list[list[float | None]],
+    speeds: list[float],
+) -> None:
+    """Refuse a path that lasts more than MAX_DURATION_S whatever its start (a lower bound)."""
+    gen = TrapezoidalPathGenerator(0.01, crane.axes(axes), crane.u_threshold)
+    prev: list[float | None] = [None] * len(axes)  # None: not named by any point yet
+    total = 0.0
+    for k, (row, speed) in enumerate(zip(points, speeds, strict=True)):
+        target = [p if v is None else v for v, p in zip(row, prev, strict=True)]
+        # an actuator named for the first time is taken to start there: no motion counted
+        begin = [t if p is None else p for p, t in zip(prev, target, strict=True)]
+        total += gen.plan_segment(_zeros(begin), _zeros(target), speed).duration
+        if total > MAX_DURATION_S:
+            raise ConfigError(
+                path,
+                f"points[{k}]",
+                f"the path lasts at least {total:.0f} s up to here, more than the "
+                f"{MAX_DURATION_S:g} s a path may take",
+            )
+        prev = target
+
+
+def _zeros(values: list[float | None]) -> list[float]:
+    return [0.0 if v is None else v for v in values]
+
+
+def _measure_planning(repeats: int = 200) -> tuple[float, float]:
+    """Median and p99 ms of the generator's start() with MAX_POINTS random points."""
+    import random
+    import statistics
+    import time
+
+    from config import load_crane
+
+    crane = load_crane()
+    limits = crane.axes(["slew", "main", "knuckle"])
+    gen = TrapezoidalPathGenerator(0.01, limits, crane.u_threshold)
+    rng = random.Random(1)
+    pts = [[rng.uniform(a.lower, a.upper) for a in limits] for _ in range(MAX_POINTS)]
+    speeds = [1.0] * MAX_POINTS
+    times = []
+    for _ in range(repeats):
+        gen.reset()
+        t = time.perf_counter()
+        try:
+            gen.start(pts, start=[0.0, 1.3, 1.9], speeds=speeds)
+        finally:
+            times.append(time.perf_counter() - t)
+    times.sort()
+    return statistics.median(times) * 1e3, times[int(0.99 * (len(times) - 1))] * 1e3
+
+
+if __name__ == "__main__":
+    median_ms, p99_ms = _measure_planning(1000)
+    print(f"start() with {MAX_POINTS} points: median {median_ms:.3f} ms, p99 {p99_ms:.3f} ms")
