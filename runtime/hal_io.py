@@ -36,21 +36,27 @@ class HalIO:
     def read_inputs(self) -> list[float]:
         r = self.hal.read()
         self.reading = r
-        problem = None
-        if self.hal.faults:
-            problem = "HAL: " + "; ".join(self.hal.faults)
+        problem = self._problem(r)
         for i, ch in enumerate(self._channels):
             if r.usable(ch):
                 self._last[i] = r.values[ch]
-            elif problem is None:
-                q = r.quality.get(ch, Quality.MISSING)
-                problem = (
-                    f"sensor {ch} {q.name.lower()} (age {r.age_s.get(ch, float('inf')):.3f} s)"
-                )
             self._values[i] = self._last[i]
         if problem is not None and self.on_fault is not None:
             self.on_fault(problem)
         return self._values
+
+    def check(self) -> str | None:
+        """A fresh read's problem (HAL fault, unusable input), or None; changes nothing."""
+        return self._problem(self.hal.read())
+
+    def _problem(self, r) -> str | None:
+        if self.hal.faults:
+            return "HAL: " + "; ".join(self.hal.faults)
+        for ch in self._channels:
+            if not r.usable(ch):
+                q = r.quality.get(ch, Quality.MISSING)
+                return f"sensor {ch} {q.name.lower()} (age {r.age_s.get(ch, float('inf')):.3f} s)"
+        return None
 
     @property
     def values(self) -> list[float]:
