@@ -12,8 +12,11 @@ hal:
     options: {port: 43113}
     # A shared virtual machine stalls a process for 20-30 ms now and then, and for over
     # 100 ms at times (measured, see README); 3 periods (30 ms for 10 ms sensors) would trip
-    # on that, so this HIL set-up allows 25. The target keeps the default of 3.
-    stale_periods: 25
+    # on that, and at a load of 5-6 stalls reach 250 ms, so this HIL set-up allows 50 (0.5 s).
+    # The target keeps the default of 3.
+    stale_periods: 50
 # After a stall the crane has moved on: run the missed periods so the path reference keeps
 # up with wall time (with "skip" a 60 ms stall shows up as a 5 mrad slew error).
-scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 20}
+# 100 overruns in a row (a 1 s host stall, caught up) before the safe state: on this VM the
+# valves' own command timeout is what makes a stall safe; the target keeps the default of 5.
+scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 100}

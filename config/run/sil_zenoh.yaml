@@ -10,7 +10,10 @@ hal:
     connect: ["tcp/127.0.0.1:7447"]  # the emulator node listens here
     lockstep: false
     # A shared virtual machine stalls processes for 20-140 ms at times (see README); 3 periods
-    # (30 ms) would trip on that. A deployment on an RT kernel keeps the default of 3.
-    stale_periods: 25
+    # (30 ms) would trip on that, and at a load of 5-6 stalls reach 250 ms: 50 (0.5 s) here.
+    # A deployment on an RT kernel keeps the default of 3.
+    stale_periods: 50
 # after a stall the emulated crane has moved on: run the missed periods (see hil_udp.yaml)
-scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 20}
+# 100 overruns in a row (a 1 s host stall, caught up) before the safe state: on this VM the
+# valves' own command timeout is what makes a stall safe; the target keeps the default of 5.
+scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 100}
