@@ -40,7 +40,7 @@ def _realtime(step, seconds: float) -> None:
 
 
 def emu_can(out: str, seconds: float) -> None:
-    from io_drivers.can_hal import open_bus
+    from contracts.can_frames import open_bus
     from plant_emulator.can_face import CanDevices
     from plant_emulator.model import CraneEmulator
 
@@ -71,11 +71,12 @@ def emu_can(out: str, seconds: float) -> None:
 
 def run_can(out: str, seconds: float) -> None:
     from config import CONFIG_DIR
-    from io_drivers.can_hal import CanHal, open_bus
-    from runtime.chain import load_controller
-    from runtime.clock import MonotonicClock
-    from runtime.hal_io import HalIO
-    from runtime.loop import ControlLoop
+    from contracts.can_frames import open_bus
+    from io_drivers.can_hal import CanHal
+    from runtime.core.chain import load_controller
+    from runtime.core.clock import MonotonicClock
+    from runtime.core.hal_io import HalIO
+    from runtime.core.loop import ControlLoop
 
     rows = []
 
@@ -170,10 +171,10 @@ def emu_zenoh(out: str, seconds: float, port: int) -> None:
 def run_zenoh(out: str, seconds: float, port: int) -> None:
     from config import CONFIG_DIR
     from io_drivers.zenoh_hal import ZenohHal
-    from runtime.chain import load_controller
-    from runtime.clock import MonotonicClock
-    from runtime.hal_io import HalIO
-    from runtime.loop import ControlLoop
+    from runtime.core.chain import load_controller
+    from runtime.core.clock import MonotonicClock
+    from runtime.core.hal_io import HalIO
+    from runtime.core.loop import ControlLoop
 
     rows = []
 

@@ -15,9 +15,9 @@ import platform
 
 from config import CONFIG_DIR
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.chain import load_controller
-from runtime.clock import MonotonicClock
-from runtime.loop import ControlLoop
+from runtime.core.chain import load_controller
+from runtime.core.clock import MonotonicClock
+from runtime.core.loop import ControlLoop
 
 AXES = ("slew", "main", "knuckle")
 START = [0.0, 1.30, 1.90]

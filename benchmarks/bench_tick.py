@@ -17,7 +17,7 @@ import numpy as np
 
 from config import CONFIG_DIR
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.chain import Chain, load_controller
+from runtime.core.chain import Chain, load_controller
 
 AXES = ("slew", "main", "knuckle")
 START = [0.0, 1.30, 1.90]

@@ -5,7 +5,7 @@ and within a generous bound, every sequence and mapping of bounded length, every
 bounded length. Decoding one of these is the only way either side reads the wire, so a
 malformed message fails in one place with an error that names the field. The *physical*
 plausibility of a sensor value (is this stroke possible on this crane?) is not a wire
-question; the HAL checks it (io_drivers/base.py ``plausible_ranges``).
+question; the HAL checks it (contracts/hal.py ``plausible_ranges``).
 
 This module imports nothing else of ours: both sides depend on it, not on each other.
 """

@@ -27,11 +27,11 @@ from enum import Enum
 
 from control_blocks.validation import ParameterError, check_positive, check_range, check_sample_time
 
-# Limits on what a path may ask of the generator (runtime/paths.py refuses a file beyond them
+# Limits on what a path may ask of the generator (runtime/core/paths.py refuses a file beyond them
 # naming the key; these checks guard every other way in). start() plans every segment inside
 # one control tick, so its cost grows with the number of points: with MAX_POINTS points on 3
 # actuators it takes median 0.31-0.34 ms, p99 0.41-0.45 ms (one run with a host stall: 5 ms) on
-# the 2-core dev VM, `python -m runtime.paths`; 4e5 points took 2.7 s.
+# the 2-core dev VM, `python -m runtime.core.paths`; 4e5 points took 2.7 s.
 MAX_POINTS = 64
 # Below 5 % of the rated speed the feedforward command kff v is under 4 % of the valve span
 # (main out-stroke: 30.16 s/m x 1.3 mm/s), little against the deadband compensation and the

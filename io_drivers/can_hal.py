@@ -14,15 +14,15 @@ fails is counted, and the valves' own command timeout takes them to neutral.
 
 from __future__ import annotations
 
-import errno
 import math
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import can
 
-from io_drivers.base import ChannelHealth, Faults, HalError, Quality, Reading
-from io_drivers.can_frames import (
+from config import ConfigError, Section
+from contracts.can_frames import (
     FAULT_CODES,
     IMU_QUALITY,
     SECTIONS,
@@ -32,32 +32,11 @@ from io_drivers.can_frames import (
     Counters,
     FrameError,
     MessageMap,
+    open_bus,
 )
+from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
 
 CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error class "bus off"
-
-
-def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
-    """Open a python-can bus, turning the usual set-up failures into one clear message."""
-    try:
-        return can.Bus(interface=interface, channel=channel, **kwargs)
-    except OSError as exc:
-        if exc.errno == errno.EAFNOSUPPORT:
-            raise HalError(
-                f"CAN interface {interface!r} on {channel!r}: this kernel has no SocketCAN support "
-                "(address family not supported). Load the can/vcan modules (modprobe vcan) or "
-                "choose 'virtual' or 'udp_multicast' in the HAL config."
-            ) from None
-        if exc.errno in (errno.ENODEV, errno.ENXIO):
-            raise HalError(
-                f"CAN interface {interface!r}: no device {channel!r}. Create it "
-                "(deploy/vcan-setup.sh for vcan0) or fix the channel in the HAL config."
-            ) from None
-        raise HalError(
-            f"CAN interface {interface!r} on {channel!r}: {exc.strerror or exc}"
-        ) from None
-    except (can.CanError, ValueError, ImportError) as exc:
-        raise HalError(f"CAN interface {interface!r} on {channel!r}: {exc}") from None
 
 
 class CanHal:
@@ -256,3 +235,64 @@ class CanHal:
         if self._log is not None:
             self._log.stop()
         self.bus.shutdown()
+
+
+# python-can bus options are keyword arguments of plain scalar types (bitrate, port, fd, ...)
+_OPTION_TYPES = (str, int, float, bool)
+
+
+def from_config(sec: Section, ctx: HalContext) -> CanHal:
+    """The ``can`` backend: python-can with the DBC, from the ``hal:`` section."""
+    c = sec.section("can")
+    c.reject_unknown(
+        (
+            "interface",
+            "channel",
+            "dbc",
+            "options",
+            "stale_periods",
+            "max_error_frames",
+            "tx_fail_ticks",
+            "log",
+        )
+    )
+    interface, channel = c.string("interface"), c.string("channel")
+    options = c.raw("options", {})
+    if options is None:
+        options = {}
+    if not isinstance(options, dict):
+        raise c.error("options", f"expected a mapping of python-can bus options, got {options!r}")
+    for name, value in options.items():
+        if not isinstance(name, str) or not name.isidentifier():
+            raise c.error("options", f"option name {name!r} is not a python-can keyword")
+        if not isinstance(value, _OPTION_TYPES):
+            raise c.error(
+                f"options.{name}", f"expected a string, number or true/false, got {value!r}"
+            )
+    mm = _message_map(c, MessageMap) if c.has("dbc") else MessageMap()
+    stale = c.number("stale_periods", 3.0, lo=1.0)
+    max_err = c.integer("max_error_frames", 1, lo=1)
+    tx_fail = c.integer("tx_fail_ticks", 3, lo=1)
+    log = c.string("log", None) if c.has("log") else None
+    try:
+        bus = open_bus(interface, channel, **options)
+    except TypeError as exc:  # an option this interface does not take
+        raise c.error("options", f"not accepted by interface {interface!r}: {exc}") from None
+    return CanHal(
+        bus, mm, stale_periods=stale, max_error_frames=max_err, tx_fail_ticks=tx_fail, log=log
+    )
+
+
+def _message_map(c: Section, message_map):
+    """The DBC named by ``dbc``, relative to the run config's folder like its other files."""
+    dbc = Path(c.string("dbc"))
+    if not dbc.is_absolute():
+        dbc = Path(c.file).parent / dbc
+    if not dbc.is_file():
+        raise c.error("dbc", f"DBC file {dbc} not found")
+    try:
+        return message_map(dbc)
+    except ConfigError:
+        raise
+    except Exception as exc:  # cantools raises its own parse errors, not one base class
+        raise c.error("dbc", f"cannot load DBC file {dbc}: {exc}") from None

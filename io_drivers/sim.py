@@ -9,9 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from config import Section
 from contracts.emulator import CHANNELS, VALVES
-from io_drivers.base import ChannelHealth, Faults, Quality, Reading
+from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
+from contracts.signals import check_pose
 from plant_emulator.model import CraneEmulator
+from plant_emulator.params import DEFAULT_EMULATOR, load_emulator
 from plant_emulator.sensors import SensorSample
 
 
@@ -53,3 +56,24 @@ class SimHal:
 
     def close(self) -> None:
         pass
+
+
+def from_config(sec: Section, ctx: HalContext) -> SimHal:
+    """The ``sim`` backend: the emulator in this process, from the ``hal:`` section."""
+    s = sec.section("sim") if sec.has("sim") else Section({}, sec.file, f"{sec.key}.sim")
+    s.reject_unknown(("emulator", "payload_mass", "wire_length", "pose", "seed"))
+    pose = s.raw("pose", None)
+    if pose is not None:
+        try:  # the shape first: building the emulator takes a while
+            check_pose(pose)
+        except ValueError as exc:
+            raise s.error("pose", str(exc)) from None
+    payload_mass = s.number("payload_mass", None, lo=0.0) if s.has("payload_mass") else None
+    wire_length = s.number("wire_length", None, lo=0.0) if s.has("wire_length") else None
+    seed = s.integer("seed", None) if s.has("seed") else None
+    emu = CraneEmulator(load_emulator(s.string("emulator", str(DEFAULT_EMULATOR))))
+    try:
+        emu.reset(pose=pose, payload_mass=payload_mass, wire_length=wire_length, seed=seed)
+    except ValueError as exc:
+        raise s.error("pose", str(exc)) from None
+    return SimHal(emu)

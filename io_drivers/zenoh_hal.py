@@ -21,7 +21,8 @@ from collections.abc import Mapping
 
 import msgspec
 
-from config.bus import key, zenoh_config
+from config import Section
+from config.bus import endpoints, for_opener, key, zenoh_config
 from contracts.emulator import (
     CHANNELS,
     VALVES,
@@ -32,7 +33,15 @@ from contracts.emulator import (
     encode,
     error_text,
 )
-from io_drivers.base import ChannelHealth, Faults, HalError, Quality, Reading, plausible_ranges
+from contracts.hal import (
+    ChannelHealth,
+    Faults,
+    HalContext,
+    HalError,
+    Quality,
+    Reading,
+    plausible_ranges,
+)
 
 _astuple = msgspec.structs.astuple
 # The emulator runs at most 10 ticks behind to catch up after a stall; a sequence number may
@@ -242,3 +251,23 @@ class ZenohHal:
 
     def close(self) -> None:
         self.session.close()
+
+
+def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
+    """The ``zenoh`` backend from the run config's ``hal:`` section (registered by name)."""
+    z = sec.section("zenoh")
+    z.reject_unknown(("connect", "listen", "lockstep", "stale_periods", "connect_timeout_s"))
+    connect, listen = endpoints(z, "connect"), endpoints(z, "listen")
+    if not connect and not listen:
+        raise z.error("connect", "expected the emulator node's endpoint (or a listen one)")
+    return ZenohHal(
+        crane_id=ctx.crane_id,
+        connect=connect,
+        listen=listen,
+        lockstep=z.boolean("lockstep", False),
+        period_s=ctx.period_s,
+        stale_periods=z.number("stale_periods", 3.0, lo=1.0),
+        connect_timeout_s=z.number("connect_timeout_s", 30.0, lo=0.1),
+        zenoh_extra=for_opener(ctx.zenoh_extra) if ctx.zenoh_extra else None,
+        ranges=plausible_ranges(ctx.crane) if ctx.crane is not None else None,
+    )

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import can
 
-from io_drivers.can_frames import (
+from contracts.can_frames import (
     SECTIONS,
     SENSOR_SIGNALS,
     VALVE_NAMES,

@@ -14,8 +14,8 @@ import signal
 import time
 from pathlib import Path
 
-from io_drivers.base import HalError
-from io_drivers.can_hal import open_bus
+from contracts.can_frames import open_bus
+from contracts.hal import HalError
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
 

@@ -1,4 +1,4 @@
-"""The emulator as an in-process plant for the simulated-clock loop (runtime.sim).
+"""The emulator as an in-process plant for the simulated-clock loop (runtime.apps.sim).
 
 Maps the chain's input signals to sensor channels and the chain's valve outputs to the
 emulator's command vector, so the same controller chain runs against the physical model.

@@ -34,35 +34,35 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command, rest = argv[0], argv[1:]
     if command == "demo":
-        from runtime.demo import main as demo
+        from runtime.apps.demo import main as demo
 
         return demo()
     if command in CLIENT_COMMANDS:
-        from runtime.client import main as client
+        from runtime.apps.client import main as client
 
         return client(command, rest)
     if command == "sim":
-        from runtime.simcmd import main as sim
+        from runtime.apps.sim_command import main as sim
 
         return sim(rest)
     if command == "plot":
-        from runtime.plot import main as plot
+        from runtime.apps.plot import main as plot
 
         return plot(rest)
     if command == "reproduce":
-        from runtime.reproduce import main as reproduce
+        from runtime.experiments.reproduce import main as reproduce
 
         return reproduce(rest)
     if command == "doctor":
-        from runtime.doctor import main as doctor
+        from runtime.apps.doctor import main as doctor
 
         return doctor(rest)
     if command == "hil":
-        from runtime.hil import main as hil
+        from runtime.apps.hil import main as hil
 
         return hil(rest)
     if command == "run":
-        from runtime.service import main as run
+        from runtime.service.runtime_service import main as run
 
         return run(rest)
     if command == "emulator":

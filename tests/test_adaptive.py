@@ -6,7 +6,7 @@ import pytest
 
 from control_blocks.adaptive import DifferentialAdaptiveFeedforward
 from control_blocks.validation import ParameterError
-from runtime.reproduce import B2_MISMATCH, knuckle_cycles, rms_after, simulate
+from runtime.experiments.reproduce import B2_MISMATCH, knuckle_cycles, rms_after, simulate
 
 TS = 0.01
 

@@ -62,7 +62,7 @@ def test_parameters_are_checked(crane):
 
 
 def _kicked_swing(ka):
-    from runtime.reproduce import simulate, swing_angles
+    from runtime.experiments.reproduce import simulate, swing_angles
 
     res, _, _ = simulate(
         "anti_swing_2d",
@@ -78,7 +78,7 @@ def _kicked_swing(ka):
 def test_closed_loop_damping_on_the_emulator_follows_eq_3_47():
     """A kicked 62.5 kg payload on 2 m, the 2D anti-swing holding the crane: the fitted damping
     ratio is within 20 % of ka / (2 sqrt(Lw g)) at ka = 5 m/s (measured 0.50 vs 0.56)."""
-    from runtime.reproduce import damping_from_decay
+    from runtime.experiments.reproduce import damping_from_decay
 
     alpha = _kicked_swing(5.0)
     k0 = int(np.argmax(np.abs(alpha[:150])))
@@ -99,7 +99,7 @@ def test_forced_swing_floor_is_the_quasi_static_angle_of_an_accelerating_tip():
     alpha (radial) when the tip runs along the boom, beta (tangential) across it."""
     from types import SimpleNamespace
 
-    from runtime.reproduce import forced_swing_floor
+    from runtime.experiments.reproduce import forced_swing_floor
 
     t = np.arange(2000) * 0.01
 
@@ -127,7 +127,13 @@ def test_3d_anti_swing_and_pressure_feedback_on_the_reproduction_path():
     """C2 effects that hold on the emulator (figures: make reproduce C2): the 3D anti-swing
     cuts alpha and beta RMS by more than half, and the slew pressure feedback removes the
     slew-drive oscillation the anti-swing excites in beta (1-5 Hz content halved at least)."""
-    from runtime.reproduce import BETA_BAND_HZ, PATH_3D, band_rms, simulate, swing_angles
+    from runtime.experiments.reproduce import (
+        BETA_BAND_HZ,
+        PATH_3D,
+        band_rms,
+        simulate,
+        swing_angles,
+    )
 
     runs = {
         n: simulate(n, PATH_3D, payload=62.5)[0]

@@ -18,7 +18,10 @@ zenoh = pytest.importorskip("zenoh")
 
 def crane(*args):
     return subprocess.run(
-        [sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "runtime.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
 
 

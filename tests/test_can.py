@@ -15,15 +15,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from io_drivers.base import HalError, Quality
-from io_drivers.can_frames import MessageMap
-from io_drivers.can_hal import CAN_ERR_BUSOFF, CanHal, open_bus
+from contracts.can_frames import MessageMap, open_bus
+from contracts.hal import HalError, Quality
+from io_drivers.can_hal import CAN_ERR_BUSOFF, CanHal
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
-from runtime.chain import load_controller
-from runtime.clock import SimulatedClock
-from runtime.hal_io import HalIO
-from runtime.loop import ControlLoop
+from runtime.core.chain import load_controller
+from runtime.core.clock import SimulatedClock
+from runtime.core.hal_io import HalIO
+from runtime.core.loop import ControlLoop
 
 TICK_NS = 10_000_000
 _channels = itertools.count()
@@ -137,7 +137,7 @@ def test_bad_frames_are_rejected_counted_and_never_raise(rig):
     )
     out_of_range = frame(mm, "Stroke_Telescope", {"Position": 5.0, "Velocity": 0.0}, 0)
     out_of_range.data[0:4] = (9_000_000).to_bytes(4, "little")  # 9 m: above the DBC maximum
-    from io_drivers.can_frames import checksum
+    from contracts.can_frames import checksum
 
     out_of_range.data[7] = checksum(0x183, out_of_range.data)
     for m in (short, bad_crc, out_of_range):
@@ -280,7 +280,7 @@ def test_traffic_log_decodes_with_cantools_own_decoder(emu, tmp_path):
     text = log.read_text()
     assert "#" in text and "(" in text  # candump -L: (timestamp) channel id#data
     proc = subprocess.run(
-        [sys.executable, "-m", "cantools", "decode", "config/crane.dbc"],
+        [sys.executable, "-m", "cantools", "decode", "contracts/crane.dbc"],
         input=text,
         capture_output=True,
         text=True,
@@ -347,7 +347,7 @@ def can_frames(draw):
     remote frames, and now and then a frame of the map with a correct checksum and counter."""
     fid = draw(st.sampled_from(_MAP_IDS) | st.integers(0, 0x7FF) | st.integers(0, 0x1FFFFFFF))
     if fid in _MAP_IDS and draw(st.booleans()):  # well framed: the right length and checksum
-        from io_drivers.can_frames import checksum
+        from contracts.can_frames import checksum
 
         data = bytearray(draw(st.binary(min_size=8, max_size=8)))
         data[7] = checksum(fid, data)

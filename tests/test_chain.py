@@ -6,8 +6,8 @@ import pytest
 import yaml
 
 from config import ConfigError
-from runtime.chain import Chain, load_controller
-from runtime.scheduler import OverrunPolicy
+from runtime.core.chain import Chain, load_controller
+from runtime.core.scheduler import OverrunPolicy
 
 
 @pytest.fixture

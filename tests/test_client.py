@@ -10,7 +10,7 @@ import pytest
 from conftest import free_port
 
 from config.bus import zenoh_config
-from runtime.client import main
+from runtime.apps.client import main
 
 zenoh = pytest.importorskip("zenoh")
 

@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 
 from config import Section
 from config.bus import zenoh_config
-from runtime.chain import load_controller
-from runtime.run_config import RunConfig
-from runtime.service import RuntimeService
-from runtime.supervisor import State
+from runtime.core.chain import load_controller
+from runtime.core.supervisor import State
+from runtime.service.run_config import RunConfig
+from runtime.service.runtime_service import RuntimeService
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -212,7 +212,7 @@ def test_a_dead_command_thread_latches_a_fault_with_the_valves_neutral(tmp_path,
         def die(name, payload):  # what no handler catches: the thread ends
             raise SystemExit("simulated death of the server thread")
 
-        monkeypatch.setattr("runtime.command_server.decode_request", die)
+        monkeypatch.setattr("runtime.service.command_server.decode_request", die)
         lv.query("status", timeout=1.0)  # kills the commands thread; no answer comes
         deadline = time.monotonic() + 10
         while lv.svc.loop.fault is None:

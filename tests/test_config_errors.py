@@ -20,11 +20,11 @@ from control_blocks.path_generator import (
     PathError,
     TrapezoidalPathGenerator,
 )
-from runtime.block_types import BLOCK_TYPES, BuildContext
-from runtime.chain import load_controller
-from runtime.paths import MAX_PATH_BYTES, load_path
-from runtime.rt import RtSettings
-from runtime.run_config import load_run_config
+from runtime.core.block_types import BLOCK_TYPES, BuildContext
+from runtime.core.chain import load_controller
+from runtime.core.paths import MAX_PATH_BYTES, load_path
+from runtime.core.rt import RtSettings
+from runtime.service.run_config import load_run_config
 
 AXES = ("slew", "main", "knuckle")
 CTRL = CONFIG_DIR / "controllers" / "path_p_ff.yaml"
@@ -263,10 +263,10 @@ def test_unknown_chain_input_is_refused_at_load(tmp_path):
 
 def test_signal_map_lives_in_contracts_and_both_sides_use_it():
     import plant_emulator.sim_plant
-    import runtime.hal_io
+    import runtime.core.hal_io
 
     assert plant_emulator.sim_plant.SIGNAL_CHANNELS is SIGNAL_CHANNELS
-    assert runtime.hal_io.SIGNAL_CHANNELS is SIGNAL_CHANNELS
+    assert runtime.core.hal_io.SIGNAL_CHANNELS is SIGNAL_CHANNELS
     tree = ast.parse(Path(contracts.signals.__file__).read_text())
     imported = {
         n.module if isinstance(n, ast.ImportFrom) else a.name

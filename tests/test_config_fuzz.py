@@ -17,9 +17,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from config import CONFIG_DIR, DEFAULT_CRANE, ConfigError, load_crane
-from runtime.chain import load_controller
-from runtime.paths import load_path
-from runtime.run_config import load_run_config
+from runtime.core.chain import load_controller
+from runtime.core.paths import load_path
+from runtime.service.run_config import load_run_config
 
 AXES = ("slew", "main", "knuckle")
 CRANE = load_crane()

@@ -4,14 +4,17 @@ import subprocess
 import sys
 
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.chain import load_controller
-from runtime.sim import run_path, tracking_summary
+from runtime.apps.sim import run_path, tracking_summary
+from runtime.core.chain import load_controller
 
 
 def test_crane_demo_runs_on_the_emulator_and_meets_a1():
     """`crane demo` exits 0 only when row A1 of TARGETS.md holds on the physical emulator."""
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.cli", "demo"], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "runtime.cli", "demo"],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for word in ("slew", "main", "knuckle", "max |e|", "overruns", "-> PASS"):

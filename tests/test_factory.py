@@ -6,6 +6,8 @@ import sys
 import pytest
 
 from config import CONFIG_DIR, ConfigError, Section
+from contracts.can_frames import DEFAULT_DBC
+from contracts.hal import HalContext
 from io_drivers.factory import make_hal
 
 
@@ -55,7 +57,7 @@ def test_the_zenoh_hal_gets_the_run_configs_auth_for_a_link_opener(tmp_path, mon
     roles = {"runtime": "runtime", "emulator": "emulator", "viewer": "viewer"}
     extra = {"transport/auth/usrpwd/user": "runtime", "access_control": role_acl(roles)}
     data = {"backend": "zenoh", "zenoh": {"connect": ["tcp/127.0.0.1:7447"]}}
-    make_hal(hal(tmp_path, data), zenoh_extra=extra)
+    make_hal(hal(tmp_path, data), HalContext(zenoh_extra=extra))
     assert got["connect"] == ("tcp/127.0.0.1:7447",) and got["listen"] == ()
     acl = got["zenoh_extra"]["access_control"]
     assert got["zenoh_extra"]["transport/auth/usrpwd/user"] == "runtime"
@@ -78,7 +80,7 @@ def test_a_malformed_dbc_file_is_refused(tmp_path):
 
 
 def test_a_dbc_file_beside_the_run_config_is_found(tmp_path):
-    (tmp_path / "crane.dbc").write_text((CONFIG_DIR / "crane.dbc").read_text())
+    (tmp_path / "crane.dbc").write_text((DEFAULT_DBC).read_text())
     data = {"backend": "can", "can": {"interface": "virtual", "channel": "fx", "dbc": "crane.dbc"}}
     h = make_hal(hal(tmp_path, data))
     h.bus.shutdown()

@@ -13,11 +13,11 @@ import pytest
 from config import CONFIG_DIR
 from io_drivers.sim import SimHal
 from plant_emulator.model import CraneEmulator
-from runtime.chain import load_controller
-from runtime.clock import SimulatedClock
-from runtime.hal_io import HalIO
-from runtime.loop import ControlLoop
-from runtime.recorder import TickRecorder
+from runtime.core.chain import load_controller
+from runtime.core.clock import SimulatedClock
+from runtime.core.hal_io import HalIO
+from runtime.core.loop import ControlLoop
+from runtime.core.recorder import TickRecorder
 
 zenoh = pytest.importorskip("zenoh")
 POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}

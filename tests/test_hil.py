@@ -20,9 +20,9 @@ import pytest
 from config import CONFIG_DIR
 from plant_emulator.model import CraneEmulator
 from plant_emulator.sim_plant import EmulatorPlant
-from runtime.chain import load_controller
-from runtime.paths import load_path
-from runtime.sim import run_path, tracking_summary
+from runtime.apps.sim import run_path, tracking_summary
+from runtime.core.chain import load_controller
+from runtime.core.paths import load_path
 
 AXES = ("slew", "main", "knuckle")
 DEMO = CONFIG_DIR / "paths" / "demo.yaml"
@@ -60,7 +60,16 @@ def sim_reference():
 
 
 def run_hil(config, out, netns):
-    cmd = [sys.executable, "-m", "runtime.cli", "hil", "--config", str(config), "--path", str(DEMO)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "runtime.cli",
+        "hil",
+        "--config",
+        str(config),
+        "--path",
+        str(DEMO),
+    ]
     cmd += ["--out", str(out), "--emulator-arg=--command-timeout", "--emulator-arg=0.5"]
     cmd += ["--emulator-arg=--payload-mass", "--emulator-arg=62.5"]
     if netns:

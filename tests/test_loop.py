@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.chain import load_controller
-from runtime.clock import SimulatedClock
-from runtime.loop import ControlLoop
-from runtime.recorder import TickRecorder
-from runtime.replay import outputs_identical, replay
-from runtime.sim import run_path
+from runtime.apps.sim import run_path
+from runtime.core.chain import load_controller
+from runtime.core.clock import SimulatedClock
+from runtime.core.loop import ControlLoop
+from runtime.core.recorder import TickRecorder
+from runtime.core.replay import outputs_identical, replay
 
 AXES = ("slew", "main", "knuckle")
 START = [0.0, 1.30, 1.90]

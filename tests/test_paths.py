@@ -1,7 +1,7 @@
 import pytest
 
 from config import CONFIG_DIR, ConfigError
-from runtime.paths import load_path
+from runtime.core.paths import load_path
 
 AXES = ("slew", "main", "knuckle")
 

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from runtime import reproduce
+from runtime.experiments import reproduce
 
 
 def test_unknown_scenario_is_refused_by_name(capsys):

@@ -5,8 +5,8 @@ import os
 
 import pytest
 
-from runtime import rt
-from runtime.rt import RtSettings, apply_rt, restore_gc
+from runtime.core import rt
+from runtime.core.rt import RtSettings, apply_rt, restore_gc
 
 
 @pytest.fixture(autouse=True)

@@ -18,12 +18,12 @@ import pytest
 from conftest import free_port
 
 from config import CONFIG_DIR, Section
-from io_drivers.base import Quality
-from runtime.chain import load_controller
-from runtime.run_config import RunConfig
-from runtime.service import RuntimeService
-from runtime.supervisor import State
-from runtime.telemetry import read_telemetry
+from contracts.hal import Quality
+from runtime.core.chain import load_controller
+from runtime.core.supervisor import State
+from runtime.core.telemetry import read_telemetry
+from runtime.service.run_config import RunConfig
+from runtime.service.runtime_service import RuntimeService
 
 POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 CONTROLLER = CONFIG_DIR / "controllers" / "path_p_ff.yaml"
@@ -37,7 +37,7 @@ def sim_service(out: Path | None, controller: Path = CONTROLLER) -> RuntimeServi
 
 
 def start_demo(svc: RuntimeService, text: str | None = None):
-    from runtime.paths import load_path
+    from runtime.core.paths import load_path
 
     return svc.start_path(load_path(DEMO, svc.cfg.crane, svc.axes, text=text))
 

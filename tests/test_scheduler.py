@@ -2,8 +2,8 @@
 
 import pytest
 
-from runtime.clock import SimulatedClock
-from runtime.scheduler import FixedPeriodScheduler, OverrunPolicy
+from runtime.core.clock import SimulatedClock
+from runtime.core.scheduler import FixedPeriodScheduler, OverrunPolicy
 
 T = 10_000_000  # 10 ms
 

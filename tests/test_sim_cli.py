@@ -7,12 +7,15 @@ import sys
 import numpy as np
 import pytest
 
-from runtime.telemetry import Telemetry, read_telemetry
+from runtime.core.telemetry import Telemetry, read_telemetry
 
 
 def crane(*args):
     return subprocess.run(
-        [sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "runtime.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
 
 

@@ -29,7 +29,7 @@ from contracts.emulator import (
     decode_request,
     encode,
 )
-from io_drivers.base import plausible_ranges
+from contracts.hal import plausible_ranges
 from plant_emulator.model import CraneEmulator
 from plant_emulator.node import sensor_message, truth_message
 

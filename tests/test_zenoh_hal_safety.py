@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from config import load_crane
 from config.bus import zenoh_config
 from contracts.emulator import CHANNELS, ValvesMessage
-from io_drivers.base import Quality, plausible_ranges
+from contracts.hal import Quality, plausible_ranges
 
 zenoh = pytest.importorskip("zenoh")
 RANGES = plausible_ranges(load_crane())

@@ -70,7 +70,7 @@ def test_a_bare_string_is_not_taken_for_a_list_of_endpoints():
 
 
 def test_the_operator_client_listens_nowhere():
-    from runtime.client import Client
+    from runtime.apps.client import Client
 
     before = listeners()
     client = Client("hmf1", [f"tcp/127.0.0.1:{free_port()}"])
@@ -274,6 +274,7 @@ def test_the_zenoh_hal_and_the_emulator_node_work_under_the_role_acl(creds, mode
     the node listens with the role ACL (default deny), the HAL opens its link with the
     factory's opener ACL. Sensors arrive, steps are answered, valves are taken."""
     from config import Section
+    from contracts.hal import HalContext
     from io_drivers.factory import make_hal
     from plant_emulator.model import CraneEmulator
     from plant_emulator.node import EmulatorNode
@@ -289,7 +290,7 @@ def test_the_zenoh_hal_and_the_emulator_node_work_under_the_role_acl(creds, mode
         "run.yaml",
         "hal",
     )
-    hal = make_hal(sec, "hmf1", 0.01, zenoh_extra=runtime_extra)
+    hal = make_hal(sec, HalContext(zenoh_extra=runtime_extra))
     try:
         before = listeners()
         for _ in range(20):

@@ -1,4 +1,4 @@
-"""Frames of the crane's CAN message map (config/crane.dbc), encoded and checked.
+"""Frames of the crane's CAN message map (contracts/crane.dbc), encoded and checked.
 
 Shared by the controller's CAN driver and the emulator's CAN devices: both sides use the same
 DBC through cantools. Every periodic frame carries a 4-bit alive counter and a CRC-8
@@ -9,15 +9,16 @@ signal's range, with the reason; counter continuity is checked per message by ``
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 
 import can
 import cantools
 from crccheck.crc import Crc8SaeJ1850
 
-from config import CONFIG_DIR
+from contracts.hal import HalError
 
-DEFAULT_DBC = CONFIG_DIR / "crane.dbc"
+DEFAULT_DBC = Path(__file__).resolve().parent / "crane.dbc"
 
 
 class FrameError(ValueError):
@@ -132,3 +133,26 @@ SENSOR_SIGNALS: dict[str, tuple[str, str, float]] = {
 IMU_QUALITY = {"imu_alpha": "AlphaQuality", "imu_beta": "BetaQuality"}
 VALVE_STATE = {0: "ok", 1: "fault", 2: "disabled", 3: "booting"}
 FAULT_CODES = {0: "none", 1: "command timeout", 2: "spool stuck", 3: "internal", 4: "bad command"}
+
+
+def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
+    """Open a python-can bus, turning the usual set-up failures into one clear message."""
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT:
+            raise HalError(
+                f"CAN interface {interface!r} on {channel!r}: this kernel has no SocketCAN support "
+                "(address family not supported). Load the can/vcan modules (modprobe vcan) or "
+                "choose 'virtual' or 'udp_multicast' in the HAL config."
+            ) from None
+        if exc.errno in (errno.ENODEV, errno.ENXIO):
+            raise HalError(
+                f"CAN interface {interface!r}: no device {channel!r}. Create it "
+                "(deploy/vcan-setup.sh for vcan0) or fix the channel in the HAL config."
+            ) from None
+        raise HalError(
+            f"CAN interface {interface!r} on {channel!r}: {exc.strerror or exc}"
+        ) from None
+    except (can.CanError, ValueError, ImportError) as exc:
+        raise HalError(f"CAN interface {interface!r} on {channel!r}: {exc}") from None

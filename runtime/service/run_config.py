@@ -12,9 +12,10 @@ from pathlib import Path
 from config import ConfigError, Section, is_file, load_yaml, show
 from config.bus import DEFAULT_RUNTIME_ENDPOINT, zenoh_auth
 from contracts.signals import check_pose
-from runtime.chain import ControllerConfig, load_controller
-from runtime.rt import parse_rt
-from runtime.scheduler import OverrunPolicy
+from io_drivers.factory import backends
+from runtime.core.chain import ControllerConfig, load_controller
+from runtime.core.rt import parse_rt
+from runtime.core.scheduler import OverrunPolicy
 
 CRANE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -70,7 +71,7 @@ def load_run_config(path: str | Path) -> RunConfig:
             "crane_id", f"expected 1-64 letters, digits, '_' or '-', got {show(crane_id)}"
         )
     hal = root.section("hal")
-    backend = hal.string("backend", choices=("sim", "zenoh", "can"))
+    backend = hal.string("backend", choices=tuple(sorted(backends())))
     if backend == "sim" and hal.has("sim"):
         sim = hal.section("sim")
         if sim.has("pose"):

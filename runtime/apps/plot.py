@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from runtime.telemetry import read_telemetry
+from runtime.core.telemetry import read_telemetry
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,10 +11,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from runtime.chain import ControllerConfig
-from runtime.clock import SimulatedClock
-from runtime.loop import Command, ControlLoop
-from runtime.recorder import TickRecorder
+from runtime.core.chain import ControllerConfig
+from runtime.core.clock import SimulatedClock
+from runtime.core.loop import Command, ControlLoop
+from runtime.core.recorder import TickRecorder
 
 
 class _ReplayIO:

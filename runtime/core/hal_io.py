@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from contracts.hal import Quality
 from contracts.signals import SIGNAL_CHANNELS
-from io_drivers.base import Quality
 
 
 class HalIO:

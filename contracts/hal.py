@@ -165,5 +165,20 @@ class Hal(Protocol):
     def close(self) -> None: ...
 
 
+@dataclass(frozen=True)
+class HalContext:
+    """What a backend is built with besides its config section.
+
+    ``zenoh_extra``: the run config's Zenoh authentication and access control (a Zenoh
+    backend's session uses it); ``crane``: the crane config, whose limits set the physical
+    ranges a sensor value must lie in (``plausible_ranges``; default: the default crane's).
+    """
+
+    crane_id: str = "hmf1"
+    period_s: float = 0.01
+    zenoh_extra: Mapping | None = None
+    crane: Any = None
+
+
 class HalError(RuntimeError):
     """The HAL cannot be opened or used; the message names the cause."""

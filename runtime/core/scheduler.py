@@ -17,8 +17,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from enum import Enum
 
-from runtime.clock import Clock
-from runtime.timing import LoopTiming
+from runtime.core.clock import Clock
+from runtime.core.timing import LoopTiming
 
 
 class OverrunPolicy(Enum):

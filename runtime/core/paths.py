@@ -14,7 +14,7 @@ can neither stall the control tick that plans it nor run for days:
 
 - ``MAX_PATH_BYTES`` (256 KiB) of YAML text;
 - ``MAX_POINTS`` points (64): planning happens inside one 10 ms tick, see
-  ``control_blocks.path_generator`` for the measured cost, or run ``python -m runtime.paths``;
+  ``control_blocks.path_generator`` for the measured cost, or run ``python -m runtime.core.paths``;
 - ``speed`` at least ``MIN_SPEED`` (0.05), the reason is given there too;
 - at most ``MAX_DURATION_S`` (1 h) of planned motion. Here the duration is counted from the
   points alone (an actuator a point names for the first time is taken to start there, since

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from config import CONFIG_DIR
-from runtime.telemetry import read_telemetry
+from runtime.core.telemetry import read_telemetry
 
 AXES = ("slew", "main", "knuckle")
 

@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError, Section
-from io_drivers.base import HalError
-from runtime.chain import load_controller
-from runtime.paths import load_path
-from runtime.run_config import RunConfig
-from runtime.service import RuntimeService, positive_seconds
-from runtime.supervisor import State
+from contracts.hal import HalError
+from runtime.core.chain import load_controller
+from runtime.core.paths import load_path
+from runtime.core.supervisor import State
+from runtime.service.run_config import RunConfig
+from runtime.service.runtime_service import RuntimeService, positive_seconds
 
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 

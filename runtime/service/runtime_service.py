@@ -22,22 +22,22 @@ import traceback
 from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError
-from io_drivers.base import HalError
+from contracts.hal import HalContext, HalError
 from io_drivers.factory import make_hal
-from runtime.clock import MonotonicClock, SimulatedClock
-from runtime.hal_io import HalIO
-from runtime.loop import ControlLoop
-from runtime.paths import load_path
-from runtime.rt import apply_rt, format_report, restore_gc
-from runtime.run_config import RunConfig, load_run_config
-from runtime.supervisor import State
-from runtime.telemetry import (
+from runtime.core.clock import MonotonicClock, SimulatedClock
+from runtime.core.hal_io import HalIO
+from runtime.core.loop import ControlLoop
+from runtime.core.paths import load_path
+from runtime.core.rt import apply_rt, format_report, restore_gc
+from runtime.core.supervisor import State
+from runtime.core.telemetry import (
     BASE_COLUMNS,
     STATE_CODES,
     Telemetry,
     create_exclusive,
     create_truncating,
 )
+from runtime.service.run_config import RunConfig, load_run_config
 
 RUN_FILES = ("telemetry.csv", "summary.json")
 DONE_STATES = (State.IDLE, State.FAULT, State.ESTOP)
@@ -96,7 +96,8 @@ class RuntimeService:
         bit for bit); otherwise an existing recording is never opened."""
         self.rc = rc
         self.cfg = cfg = rc.controller
-        self.hal = make_hal(rc.hal, rc.crane_id, cfg.ts, rc.zenoh_extra or None, cfg.crane)
+        ctx = HalContext(rc.crane_id, cfg.ts, rc.zenoh_extra or None, cfg.crane)
+        self.hal = make_hal(rc.hal, ctx)
         clock = SimulatedClock() if rc.clock == "simulated" else MonotonicClock()
         self.io = HalIO(self.hal, cfg.inputs, cfg.outputs)
         self.loop = ControlLoop(cfg, self.io, clock)
@@ -133,7 +134,7 @@ class RuntimeService:
         self.close_errors: list[str] = []
         self.server = None
         if zenoh_session is not None:
-            from runtime.command_server import CommandServer
+            from runtime.service.command_server import CommandServer
 
             self.server = CommandServer(zenoh_session, rc.crane_id, self)
             self.loop.monitors.append(self.server.problem)
@@ -273,6 +274,7 @@ class RuntimeService:
         steps = [("safe state", self.hal.safe_state)]
         steps += [("saving learned states", self.loop.chain.save_states)]
         steps += [("telemetry", self.telemetry.close)]
+        steps += [("telemetry check", self._fault_if_unrecorded)]
         if self.server is not None:
             steps += [("command server", self.server.close)]
         steps += [("HAL close", self.hal.close)]
@@ -282,6 +284,12 @@ class RuntimeService:
             except Exception as exc:
                 self.close_errors.append(f"{name}: {type(exc).__name__}: {exc}"[:300])
         return self.close_errors
+
+    def _fault_if_unrecorded(self) -> None:
+        """Rows the writer could not store after the last tick still make the run a fault."""
+        why = self.telemetry.problem()
+        if why is not None and self.loop.fault is None:
+            self.loop.safe_state(why)
 
 
 def positive_seconds(text: str) -> float:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from config import ConfigError
 from config.bus import endpoints
-from runtime.run_config import load_run_config
+from runtime.service.run_config import load_run_config
 
 NETNS_ENV = "CRANE_HIL_NETNS"
 

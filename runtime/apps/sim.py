@@ -14,9 +14,9 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime.chain import Chain, ControllerConfig
-from runtime.clock import SimulatedClock
-from runtime.loop import ControlLoop
+from runtime.core.chain import Chain, ControllerConfig
+from runtime.core.clock import SimulatedClock
+from runtime.core.loop import ControlLoop
 
 
 class Plant(Protocol):

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from config import ConfigError
 from config.bus import key
 from contracts.operator import PathStart, RequestError, SetParam, decode_request
-from runtime.paths import load_path
+from runtime.core.paths import load_path
 
 COMMAND_TIMEOUT_S = 2.0  # the loop takes a command at its next tick; this is generous
 ANSWER_TIMEOUT_S = 10.0  # once taken, the loop answers in the same tick

@@ -20,10 +20,10 @@ from typing import Any
 
 from config import ConfigError, CraneConfig, Section, crane_of, load_yaml, show
 from contracts.signals import SIGNAL_CHANNELS, VALVES
-from runtime.block_types import BuildContext, build_block
-from runtime.rt import RtSettings, parse_rt
-from runtime.scheduler import OverrunPolicy
-from runtime.timing import ExecStats
+from runtime.core.block_types import BuildContext, build_block
+from runtime.core.rt import RtSettings, parse_rt
+from runtime.core.scheduler import OverrunPolicy
+from runtime.core.timing import ExecStats
 
 
 @dataclass

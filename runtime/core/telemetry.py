@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.supervisor import State
+from runtime.core.supervisor import State
 
 STATE_CODES = {s: i for i, s in enumerate(State)}  # 0 IDLE .. 4 ESTOP, as documented
 BASE_COLUMNS = ("tick", "t", "state", "progress", "lateness_us")
@@ -60,6 +60,8 @@ class Telemetry:
         self.synced = 0  # rows on the disk itself (fsync)
         self.publish_errors = 0
         self.error: str | None = None  # set while the file cannot be written
+        self.write_failures = 0
+        self._unseen: str | None = None  # a failure not yet reported by problem()
         self._publish = publish
         self._block = block_when_full
         self._path = Path(path) if path else None
@@ -84,9 +86,16 @@ class Telemetry:
         return self
 
     def problem(self) -> str | None:
-        """Why telemetry is not being recorded (a write error, a dead writer), else None."""
+        """Why telemetry is not being recorded (a write error, a dead writer), else None.
+
+        A failure is reported at least once even if the next write succeeded before this was
+        asked (a simulation runs many ticks between two polls).
+        """
+        unseen, self._unseen = self._unseen, None
         if self.error is not None:
             return self.error
+        if unseen is not None:
+            return unseen
         if self._thread is not None and not self._thread.is_alive() and not self._stop.is_set():
             return "telemetry: the writer thread stopped"
         return None
@@ -135,7 +144,9 @@ class Telemetry:
                 self._write(buf.getvalue().encode())
             except OSError as exc:
                 self.dropped += len(block)
+                self.write_failures += 1
                 self.error = f"telemetry: cannot write {self._path}: {exc.strerror or exc}"
+                self._unseen = self.error
             else:
                 self.written += len(block)
                 self.error = None

@@ -23,8 +23,8 @@ from config import CONFIG_DIR
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import load_emulator
 from plant_emulator.sim_plant import EmulatorPlant
-from runtime.chain import load_controller
-from runtime.sim import SimResult
+from runtime.apps.sim import SimResult
+from runtime.core.chain import load_controller
 
 OUT = Path("runs/reproduce")
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.75, "telescope": 2.0}
@@ -71,9 +71,9 @@ def simulate(
     plant = EmulatorPlant(emu, cfg.inputs, cfg.outputs)
     if impulse is not None:
         emu.payload_impulse(impulse)
-    from runtime.clock import SimulatedClock
-    from runtime.loop import ControlLoop
-    from runtime.sim import _PlantIO, run_until_path_done
+    from runtime.apps.sim import _PlantIO, run_until_path_done
+    from runtime.core.clock import SimulatedClock
+    from runtime.core.loop import ControlLoop
 
     loop = ControlLoop(cfg, _PlantIO(plant), SimulatedClock(), profile=False)
     for block, values in (overrides or {}).items():

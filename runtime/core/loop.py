@@ -20,13 +20,13 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from control_blocks.path_generator import TrapezoidalPathGenerator
-from runtime.chain import Chain, ControllerConfig
-from runtime.clock import Clock
-from runtime.recorder import TickRecorder
-from runtime.rt import RtStep, apply_rt, format_report, restore_gc
-from runtime.scheduler import FixedPeriodScheduler
-from runtime.slot import LatestValueSlot, Reply
-from runtime.supervisor import State, apply_command, state_of
+from runtime.core.chain import Chain, ControllerConfig
+from runtime.core.clock import Clock
+from runtime.core.recorder import TickRecorder
+from runtime.core.rt import RtStep, apply_rt, format_report, restore_gc
+from runtime.core.scheduler import FixedPeriodScheduler
+from runtime.core.slot import LatestValueSlot, Reply
+from runtime.core.supervisor import State, apply_command, state_of
 
 MONITOR_EVERY = 10  # ticks between polls of the monitors (0.1 s at 10 ms)
 FAULT_HISTORY = 64  # faults kept for the summary; later ones are counted

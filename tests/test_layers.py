@@ -1,0 +1,142 @@
+"""Who may import whom (README, "Architecture"), checked on the source.
+
+Arrows point down only: a layer imports the layers below it, never one above, so no two
+packages import each other. An import inside a function (a lazy one) is allowed one layer
+further only where named: the sim backend loads the emulator when it is chosen.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# layer -> the layers it may import at module level
+ALLOWED = {
+    "contracts": set(),
+    "control_blocks": {"contracts"},
+    "config": {"control_blocks", "contracts"},
+    "runtime.core": {"config", "control_blocks", "contracts"},
+    "io_drivers": {"config", "control_blocks", "contracts"},
+    "plant_emulator": {"runtime.core", "config", "control_blocks", "contracts"},
+    "runtime.service": {"runtime.core", "io_drivers", "config", "control_blocks", "contracts"},
+    "runtime.apps": {
+        "runtime.service",
+        "runtime.core",
+        "io_drivers",
+        "plant_emulator",
+        "config",
+        "control_blocks",
+        "contracts",
+    },
+    "runtime.experiments": {
+        "runtime.apps",
+        "runtime.service",
+        "runtime.core",
+        "io_drivers",
+        "plant_emulator",
+        "config",
+        "control_blocks",
+        "contracts",
+    },
+}
+# the `crane` entry point dispatches to every command, each loaded when it is asked for
+ALLOWED["runtime.cli"] = {layer for layer in ALLOWED if layer != "runtime.cli"}
+# the sim backend (io_drivers.sim) is the one module of its layer that uses the emulator;
+# nothing imports it at module level, so the controller never loads it
+SIM_BACKEND = "io_drivers.sim"
+# plant_emulator may use the runtime's time base (one fixed-period scheduler), nothing else
+PLANT_FROM_CORE = {"runtime.core.clock", "runtime.core.scheduler", "runtime.core.timing"}
+HEAVY = ("numba", "scipy", "matplotlib", "plant_emulator")
+
+
+def layer_of(module: str) -> str | None:
+    for layer in sorted(ALLOWED, key=len, reverse=True):
+        if module == layer or module.startswith(layer + "."):
+            return layer
+    return None
+
+
+def imports(path: Path) -> list[tuple[str, bool, int]]:
+    """(module imported, lazily?, line) for every import of ours in ``path``."""
+    tree = ast.parse(path.read_text(), str(path))
+    top = {id(n) for n in tree.body}
+    for n in tree.body:  # imports under `if TYPE_CHECKING:` or try: at module level count too
+        for sub in ast.walk(n):
+            if isinstance(sub, ast.Import | ast.ImportFrom) and not isinstance(
+                n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
+            ):
+                top.add(id(sub))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        else:
+            continue
+        for name in names:
+            if layer_of(name) is not None:
+                out.append((name, id(node) not in top, node.lineno))
+    return out
+
+
+def modules() -> list[tuple[str, Path]]:
+    out = []
+    for layer in ALLOWED:
+        folder = ROOT / layer.replace(".", "/")
+        for p in folder.rglob("*.py"):
+            rel = p.relative_to(ROOT).with_suffix("")
+            out.append((".".join(rel.parts), p))
+    return out
+
+
+def test_every_import_points_down_the_layers():
+    wrong = []
+    for module, path in modules():
+        mine = layer_of(module)
+        for name, lazy, line in imports(path):
+            target = layer_of(name)
+            if target == mine:
+                continue
+            ok = target in ALLOWED[mine] or (module == SIM_BACKEND and target == "plant_emulator")
+            if name == SIM_BACKEND and not lazy:
+                ok = False  # only ever loaded when the sim backend is chosen
+            if mine == "plant_emulator" and target == "runtime.core":
+                ok = any(name == m or name.startswith(m + ".") for m in PLANT_FROM_CORE)
+            if not ok:
+                wrong.append(f"{path.relative_to(ROOT)}:{line} ({mine}) imports {name}")
+    assert not wrong, "imports against the layers:\n" + "\n".join(wrong)
+
+
+def test_the_layers_have_no_cycle():
+    graph = {layer: set(deps) for layer, deps in ALLOWED.items()}
+    graph["io_drivers"] |= {"plant_emulator"}  # the sim backend
+    seen: dict[str, int] = {}
+
+    def visit(n: str, stack: tuple[str, ...]) -> None:
+        assert n not in stack, f"cycle: {' -> '.join((*stack, n))}"
+        if seen.get(n):
+            return
+        for m in graph[n]:
+            visit(m, (*stack, n))
+        seen[n] = 1
+
+    for layer in graph:
+        visit(layer, ())
+
+
+def test_the_controller_imports_no_emulator_numba_scipy_or_matplotlib():
+    """What the target runs - the service with the CAN and Zenoh backends - in a fresh
+    interpreter: none of the heavy packages, nor the emulator, is loaded."""
+    code = (
+        "import sys, runtime.service.runtime_service, runtime.service.command_server, "
+        "io_drivers.factory, io_drivers.can_hal, io_drivers.zenoh_hal, runtime.core.replay; "
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", f"the controller imports {r.stdout.strip()}"
