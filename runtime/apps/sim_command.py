@@ -18,7 +18,6 @@ from config import CONFIG_DIR, ConfigError, Section
 from contracts.hal import HalError
 from runtime.core.chain import load_controller
 from runtime.core.paths import load_path
-from runtime.core.supervisor import State
 from runtime.service.run_config import RunConfig
 from runtime.service.runtime_service import RuntimeService, positive_seconds
 
@@ -85,29 +84,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"crane sim: cannot record into {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     reply = svc.start_path(spec)
-    settle = [math.ceil(args.settle / cfg.ts)]
     show = not args.no_progress and sys.stderr.isatty()
     t0 = time.perf_counter()
 
-    def tick(k: int) -> bool:
-        svc.tick(k)
-        if k == 0 and not reply.ok:
-            return False
-        path = svc.loop.path
+    def progress(k: int) -> None:
         if show and k % 100 == 0:
-            bar = int(40 * path.progress)
-            print(
-                f"\r[{'#' * bar}{'.' * (40 - bar)}] {100 * path.progress:5.1f} %",
-                end="",
-                file=sys.stderr,
-            )
-        if svc.loop.state is not State.RUNNING and k > 0:
-            settle[0] -= 1
-            return settle[0] > 0 and svc.loop.fault is None
-        return True
+            p = svc.loop.path.progress
+            bar = int(40 * p)
+            print(f"\r[{'#' * bar}{'.' * (40 - bar)}] {100 * p:5.1f} %", end="", file=sys.stderr)
 
     try:
-        svc.loop.scheduler.run(tick, math.ceil(MAX_SIM_S / cfg.ts))
+        why = svc.run(reply, settle_s=args.settle, max_s=MAX_SIM_S, on_tick=progress)
     finally:
         svc.close()
     if show:
@@ -119,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["path"] = spec.name
     summary["controller"] = cfg.name
     summary["wall_s"] = time.perf_counter() - t0
-    unfinished = svc.loop.state is State.RUNNING
+    unfinished = why == "max_s"
     try:
         Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2))
     except OSError as exc:

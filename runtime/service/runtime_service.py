@@ -19,6 +19,7 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError
@@ -189,6 +190,53 @@ class RuntimeService:
         for name, j in self._live:
             msg[name] = float(row[j])
         self.server.publish(msg)
+
+    def run(
+        self,
+        reply=None,
+        *,
+        until_done: bool = True,
+        settle_s: float = 2.0,
+        max_s: float | None = None,
+        should_stop: Callable[[], bool] | None = None,
+        on_tick: Callable[[int], None] | None = None,
+    ) -> str:
+        """Tick on the scheduler until the run ends; returns why it ended.
+
+        The one "run a path to its end and settle" of every command: with ``until_done`` the
+        run ends ``settle_s`` after the state left RUNNING and STOPPING (at once on a fault or
+        e-stop); ``reply`` is the path start's answer (a refusal ends the run at tick 0);
+        ``max_s`` bounds it; ``should_stop`` is polled every tick (a signal handler's flag).
+        Why: "done", "refused", "fault", "estop", "max_s" or "stopped".
+        """
+        settle = math.ceil(settle_s / self.cfg.ts)
+        why = ["max_s"]
+        loop = self.loop
+
+        def tick(k: int) -> bool:
+            self.tick(k)
+            if on_tick is not None:
+                on_tick(k)
+            if reply is not None and k == 0 and not reply.ok:
+                why[0] = "refused"
+                return False
+            nonlocal settle
+            if until_done and k > 0 and loop.state in DONE_STATES:
+                if loop.state is not State.IDLE:
+                    why[0] = loop.state.value.lower()
+                    return False
+                settle -= 1
+                if settle <= 0:
+                    why[0] = "done"
+                    return False
+            if should_stop is not None and should_stop():
+                why[0] = "stopped"
+                return False
+            return True
+
+        max_ticks = math.ceil(max_s / self.cfg.ts) if max_s is not None else None
+        loop.scheduler.run(tick, max_ticks)
+        return why[0]
 
     def start_path(self, spec):
         """Submit a path, its left-out values filled from where the crane is now."""
@@ -425,7 +473,6 @@ def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
         svc.close()
         return 1
     reply = svc.start_path(spec) if spec is not None else None
-    settle = [math.ceil(args.settle / cfg.ts)]
     stop = [False]
 
     def on_signal(signum, _frame):
@@ -433,17 +480,6 @@ def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-
-    def tick(k: int) -> bool:
-        svc.tick(k)
-        if reply is not None and k == 0 and not reply.ok:
-            print(f"crane run: path refused: {reply.message}", file=sys.stderr)
-            return False
-        if args.exit_when_done and svc.loop.state in DONE_STATES and k > 0:
-            settle[0] -= 1
-            if settle[0] <= 0 or svc.loop.fault is not None:
-                return False
-        return not stop[0]
 
     steps = apply_rt(cfg.rt) if rc.clock == "realtime" else []
     if steps:
@@ -453,10 +489,17 @@ def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
         f"commands on crane/{rc.crane_id}/runtime/*" + (f", recording into {out}" if out else ""),
         flush=True,
     )
-    max_ticks = math.ceil(args.max_seconds / cfg.ts) if args.max_seconds is not None else None
     crashed = None
     try:
-        svc.loop.scheduler.run(tick, max_ticks)
+        why = svc.run(
+            reply,
+            until_done=args.exit_when_done,
+            settle_s=args.settle,
+            max_s=args.max_seconds,
+            should_stop=lambda: stop[0],
+        )
+        if why == "refused":
+            print(f"crane run: path refused: {reply.message}", file=sys.stderr)
     except BaseException as exc:  # the loop guards its ticks; this is the last line
         crashed = f"{type(exc).__name__}: {exc}"
         if not isinstance(exc, KeyboardInterrupt):
