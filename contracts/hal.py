@@ -151,8 +151,16 @@ def plausible_ranges(crane: Any, margin: float = 0.05) -> dict[str, tuple[float,
 
 
 class Hal(Protocol):
+    """What every backend provides and every caller may use; nothing else is probed for.
+
+    ``truth`` is the plant's ground truth of the last tick (payload angles, tip, energy) where
+    the backend simulates the plant in-process, None where it talks to a real or remote one.
+    ``counters()`` are the backend's own frame or message counts, for the run summary.
+    """
+
     channels: tuple[str, ...]
     faults: Faults
+    truth: Any
 
     def read(self) -> Reading: ...
 
@@ -160,9 +168,17 @@ class Hal(Protocol):
 
     def safe_state(self) -> None: ...
 
+    def reset(self) -> None: ...
+
     def health(self) -> dict[str, ChannelHealth]: ...
 
+    def counters(self) -> dict[str, int]: ...
+
     def close(self) -> None: ...
+
+
+HAL_MEMBERS = ("channels", "faults", "truth", "read", "write", "safe_state", "reset", "health")
+HAL_MEMBERS += ("counters", "close")
 
 
 @dataclass(frozen=True)

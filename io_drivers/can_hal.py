@@ -62,6 +62,7 @@ class CanHal:
         self.clock = clock
         self.channels = tuple(SENSOR_SIGNALS)
         self.faults = Faults()
+        self.truth = None  # a real or remote plant: no ground truth
         self._values = dict.fromkeys(self.channels, math.nan)
         self._quality_flag = dict.fromkeys(self.channels, Quality.OK)
         self._rx_ns = dict.fromkeys(self.channels, 0)

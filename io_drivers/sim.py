@@ -26,6 +26,7 @@ class SimHal:
         self._health = {ch: ChannelHealth(period_s=emu.params.tick_s) for ch in CHANNELS}
         self._cmd = [0.0] * len(VALVES)
         self._disabled = False
+        self._steps = 0
         self.sample, self.truth = emu.step(self._cmd)  # one tick at rest: the first sample
 
     def read(self) -> Reading:
@@ -41,6 +42,7 @@ class SimHal:
             ok = math.isfinite(u) and not self._disabled
             self._cmd[i] = min(max(u, -1.0), 1.0) if ok else 0.0
         self.sample, self.truth = self.emu.step(self._cmd)
+        self._steps += 1
 
     def safe_state(self) -> None:
         """Every valve neutral now (the plant's next tick holds them) and until ``reset()``."""
@@ -53,6 +55,9 @@ class SimHal:
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health
+
+    def counters(self) -> dict[str, int]:
+        return {"steps": self._steps}
 
     def close(self) -> None:
         pass

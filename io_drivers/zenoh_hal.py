@@ -73,6 +73,7 @@ class ZenohHal:
         self._zenoh = zenoh
         self.channels = CHANNELS
         self.faults = Faults()
+        self.truth = None  # the plant is in another process
         self.lockstep = lockstep
         self.period_s = period_s
         self.stale_periods = stale_periods

@@ -107,7 +107,7 @@ class RuntimeService:
         chain = self.loop.chain
         self._signals = sorted(chain.signal_index, key=chain.signal_index.get)
         self._extra = [c for c in ("imu_alpha", "imu_beta") if c in self.hal.channels]
-        self._truth = getattr(self.hal, "truth", None) is not None  # the sim backend
+        self._truth = self.hal.truth is not None  # a plant simulated in this process
         truth_cols = (
             ["alpha_true", "beta_true", "tip_x", "tip_y", "tip_z", "energy_j"]
             if self._truth
@@ -310,8 +310,7 @@ class RuntimeService:
                 "rms_beta": math.sqrt(self._swing[1] / n),
             }
             out["energy_j"] = self.hal.truth.energy_drawn
-        if hasattr(self.hal, "counters"):
-            out["hal"] = self.hal.counters()
+        out["hal"] = self.hal.counters()
         return out
 
     def close(self) -> list[str]:
