@@ -26,4 +26,12 @@ def make_hal(sec: Section, ctx: HalContext | None = None) -> Hal:
     """The HAL of the run config's ``hal:`` section; errors name the file and key."""
     known = backends()
     backend = sec.string("backend", choices=tuple(sorted(known)))
-    return known[backend].load()(sec, ctx or HalContext())
+    try:
+        build = known[backend].load()
+    except ModuleNotFoundError as exc:  # e.g. the sim backend without the emulator extra
+        raise sec.error(
+            "backend",
+            f"backend {backend!r} cannot be loaded here: {exc} "
+            "(the sim backend needs pip install 'crane-runtime[emulator]')",
+        ) from None
+    return build(sec, ctx or HalContext())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 COMMANDS = {
@@ -20,7 +21,22 @@ COMMANDS = {
     "doctor": "report this machine's real-time and CAN capabilities",
     "reproduce": "run the seed's scenarios on the emulator and print the comparison table",
 }
-CLIENT_COMMANDS = ("path", "estop", "reset", "status", "paths")
+CLIENT = ("path", "estop", "reset", "status", "paths")
+# command -> (module, function), imported only when the command is run, so the controller's
+# `crane run` never loads what only the tools need
+ENTRY = {
+    "demo": ("runtime.apps.demo", "main"),
+    "emulator": ("plant_emulator.node", "main"),
+    "run": ("runtime.service.runtime_service", "main"),
+    "hil": ("runtime.apps.hil", "main"),
+    "sim": ("runtime.apps.sim_command", "main"),
+    "plot": ("runtime.apps.plot", "main"),
+    "doctor": ("runtime.apps.doctor", "main"),
+    "reproduce": ("runtime.experiments.reproduce", "main"),
+    **dict.fromkeys(CLIENT, ("runtime.apps.client", "main")),
+}
+# the top-level package a command misses -> the extra of pyproject.toml that brings it
+EXTRAS = {"numba": "emulator", "msgpack": "emulator", "matplotlib": "tools", "scipy": "tools"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,43 +49,22 @@ def main(argv: list[str] | None = None) -> int:
         parser.parse_args(argv)  # prints help or the usage error (exit 0 / 2)
         return 2
     command, rest = argv[0], argv[1:]
-    if command == "demo":
-        from runtime.apps.demo import main as demo
-
-        return demo()
-    if command in CLIENT_COMMANDS:
-        from runtime.apps.client import main as client
-
-        return client(command, rest)
-    if command == "sim":
-        from runtime.apps.sim_command import main as sim
-
-        return sim(rest)
-    if command == "plot":
-        from runtime.apps.plot import main as plot
-
-        return plot(rest)
-    if command == "reproduce":
-        from runtime.experiments.reproduce import main as reproduce
-
-        return reproduce(rest)
-    if command == "doctor":
-        from runtime.apps.doctor import main as doctor
-
-        return doctor(rest)
-    if command == "hil":
-        from runtime.apps.hil import main as hil
-
-        return hil(rest)
-    if command == "run":
-        from runtime.service.runtime_service import main as run
-
-        return run(rest)
-    if command == "emulator":
-        from plant_emulator.node import main as emulator
-
-        return emulator(rest)
-    return 2
+    module, function = ENTRY[command]
+    try:  # a command imports what it needs when it needs it, even deep inside
+        run = getattr(importlib.import_module(module), function)
+        return (
+            run() if command == "demo" else run(command, rest) if command in CLIENT else run(rest)
+        )
+    except ModuleNotFoundError as exc:  # a tool's extra is not installed on this machine
+        extra = EXTRAS.get(exc.name.split(".")[0]) if exc.name else None
+        if extra is None:
+            raise
+        print(
+            f"crane {command}: needs the optional '{extra}' dependencies "
+            f"(pip install 'crane-runtime[{extra}]'): {exc}",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

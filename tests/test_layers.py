@@ -140,3 +140,37 @@ def test_the_controller_imports_no_emulator_numba_scipy_or_matplotlib():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]", f"the controller imports {r.stdout.strip()}"
+
+
+BLOCK_HEAVY = "import sys\nfor m in ('numba', 'scipy', 'matplotlib'): sys.modules[m] = None\n"
+
+
+def test_the_target_install_lists_none_of_the_tool_packages():
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    names = {d.split("[")[0].split(">")[0].split("=")[0].split("<")[0].strip() for d in deps}
+    assert not names & {"numba", "scipy", "matplotlib"}, names
+
+
+def test_crane_run_works_without_the_tool_packages_and_tools_say_what_to_install(tmp_path):
+    """As on a controller after `pip install .`: the heavy packages cannot be imported."""
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        f"controller: {ROOT / 'config/controllers/path_p_ff.yaml'}\nclock: realtime\n"
+        "hal: {backend: can, can: {interface: virtual, channel: lean}}\n"
+    )
+    run = BLOCK_HEAVY + (
+        "from runtime.cli import main\n"
+        f"sys.exit(main(['run', '--config', {str(cfg)!r}, '--no-commands', "
+        "'--max-seconds', '0.3']))"
+    )
+    r = subprocess.run([sys.executable, "-c", run], capture_output=True, text=True, cwd=ROOT)
+    # no sensors answer on this bus, so the loop faults (exit 1) - but it ran, without them
+    assert "sensor" in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
+    (tmp_path / "telemetry.csv").write_text("tick,t\n0,0\n")
+    plot = BLOCK_HEAVY + (
+        f"from runtime.cli import main\nsys.exit(main(['plot', {str(tmp_path)!r}]))"
+    )
+    r = subprocess.run([sys.executable, "-c", plot], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 1 and "crane-runtime[tools]" in r.stderr, r.stderr
