@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from config import CONFIG_DIR
+from control_blocks.path_generator import PathState
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
 from runtime.core.chain import Chain, load_controller
 
@@ -43,7 +44,7 @@ def run(chain: Chain, plant: IdealActuators, ticks: int) -> np.ndarray:
         out = chain.step(x)
         times[k] = perf() - t0
         plant.step(out)
-        if chain.block("path").state.value == "idle":
+        if chain.block("path").state is PathState.IDLE:
             chain.block("path").start(POINTS)
     return times
 
