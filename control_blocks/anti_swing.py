@@ -14,22 +14,32 @@ Two guards the seed does not need on its paths: the velocities are limited to wh
 valves have left beside the path (``max_rate`` m/s, ``max_slew_rate`` rad/s; the path uses
 u_threshold = 0.8 of each valve), and near the stretched-out singularity, where the inverse
 Jacobian's rates grow without bound, the gain is scaled by |det| / ``det_full``.
+Stateless: every output is computed from this tick's inputs.
 """
 
 from __future__ import annotations
 
 import math
 
+from control_blocks.base import Block, Param
 from control_blocks.kinematics import CraneGeometry
-from control_blocks.validation import ParameterError, check_range
+from control_blocks.validation import ParameterError
 
 G = 9.81
 
 
-class AntiSwingVelocity:
+class AntiSwingVelocity(Block):
     inputs = ("alpha", "beta", "x_slew", "x_main", "x_knuckle", "wire_length")
     outputs = ("v_slew", "v_main", "v_knuckle")
-    tunable = ("ka", "zeta")
+    parameters = (
+        Param("ka", 0.0, 200.0, tunable=True, optional=True),
+        Param("zeta", 0.0, 5.0, tunable=True, optional=True),
+        Param("planar", kind="flag"),
+        Param("x_t"),
+        Param("max_rate", 0.0, 10.0, lo_open=True),
+        Param("max_slew_rate", 0.0, 10.0, lo_open=True),
+        Param("det_full", 0.0, 100.0, lo_open=True),
+    )
 
     def __init__(
         self,
@@ -44,14 +54,14 @@ class AntiSwingVelocity:
     ) -> None:
         if (ka is None) == (zeta is None):
             raise ParameterError("AntiSwingVelocity: give exactly one of 'ka' (m/s) or 'zeta'")
-        self.ka = None if ka is None else check_range("ka", ka, 0.0, 200.0)
-        self.zeta = None if zeta is None else check_range("zeta", zeta, 0.0, 5.0)
+        self.ka = None if ka is None else self.check("ka", ka)
+        self.zeta = None if zeta is None else self.check("zeta", zeta)
         self.geometry = geometry
-        self.planar = bool(planar)
-        self.x_t = float(x_t)
-        self.max_rate = check_range("max_rate", max_rate, 0.0, 10.0, lo_open=True)
-        self.max_slew_rate = check_range("max_slew_rate", max_slew_rate, 0.0, 10.0, lo_open=True)
-        self.det_full = check_range("det_full", det_full, 0.0, 100.0, lo_open=True)
+        self.planar = self.check("planar", planar)
+        self.x_t = self.check("x_t", x_t)
+        self.max_rate = self.check("max_rate", max_rate)
+        self.max_slew_rate = self.check("max_slew_rate", max_slew_rate)
+        self.det_full = self.check("det_full", det_full)
         self._out = [0.0, 0.0, 0.0]
 
     def reset(self) -> None:

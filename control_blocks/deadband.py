@@ -2,23 +2,27 @@
 
 from __future__ import annotations
 
-from control_blocks.validation import check_range
+from control_blocks.base import Block, Param
 
 
-class _PerDirectionDeadband:
-    """Parameters shared by both forms: out-stroke u+, in-stroke u-, transition u~."""
+class _PerDirectionDeadband(Block):
+    """Parameters shared by both forms: out-stroke u+, in-stroke u-, transition u~.
+
+    Stateless: ``get_state()`` is ``()`` and ``reset()`` does nothing.
+    """
 
     inputs = ("u",)
     outputs = ("u",)
-    tunable = ("u_out", "u_in", "transition")
+    parameters = (
+        Param("u_out", 0.0, 1.0, hi_open=True, tunable=True),
+        Param("u_in", -1.0, 0.0, lo_open=True, tunable=True),
+        Param("transition", 0.0, 0.5, lo_open=True, tunable=True),
+    )
 
     def __init__(self, u_out: float, u_in: float, transition: float = 0.01) -> None:
-        self.u_out = check_range("u_out", u_out, 0.0, 1.0, hi_open=True)
-        self.u_in = check_range("u_in", u_in, -1.0, 0.0, lo_open=True)
-        self.transition = check_range("transition", transition, 0.0, 0.5, lo_open=True)
-
-    def reset(self) -> None:
-        pass
+        self.u_out = self.check("u_out", u_out)
+        self.u_in = self.check("u_in", u_in)
+        self.transition = self.check("transition", transition)
 
 
 class DeadbandCompensation(_PerDirectionDeadband):
@@ -30,7 +34,6 @@ class DeadbandCompensation(_PerDirectionDeadband):
 
     ``u_out`` is the out-stroke deadband u+ in [0, 1), ``u_in`` the in-stroke deadband u- in
     (-1, 0], ``transition`` the small desired deadband u~ that lets the valve stay closed.
-    Stateless: ``reset()`` does nothing and exists for the block interface.
     """
 
     def step(self, u: float) -> float:

@@ -2,29 +2,33 @@
 
 from __future__ import annotations
 
-from control_blocks.validation import check_range
+from control_blocks.base import Block, Param
+
+_GAIN = (0.0, 1e4)
 
 
-class PositionFeedforward:
+class PositionFeedforward(Block):
     """u = v_ref k_ff + (x_ref - x) k_p, saturated to [-1, 1]: Eq. 3.14 (Paper A Eq. 29).
 
     k_ff is ``kff_out`` when v_ref > 0 (out-stroke) and ``kff_in`` otherwise, the theoretical
     values being A/Qmax for each chamber (Paper C Table 5). The gains are plain attributes so a
-    validated parameter change can replace them at a tick boundary.
+    validated parameter change can replace them at a tick boundary. Stateless.
     """
 
     inputs = ("x_ref", "v_ref", "x")
     outputs = ("u",)
-    tunable = ("kp", "kff_out", "kff_in", "u_max")
+    parameters = (
+        Param("kp", *_GAIN, tunable=True),
+        Param("kff_out", *_GAIN, tunable=True),
+        Param("kff_in", *_GAIN, tunable=True),
+        Param("u_max", 0.0, 1.0, lo_open=True, tunable=True),
+    )
 
     def __init__(self, kp: float, kff_out: float, kff_in: float, u_max: float = 1.0) -> None:
-        self.kp = check_range("kp", kp, 0.0, 1e4)
-        self.kff_out = check_range("kff_out", kff_out, 0.0, 1e4)
-        self.kff_in = check_range("kff_in", kff_in, 0.0, 1e4)
-        self.u_max = check_range("u_max", u_max, 0.0, 1.0, lo_open=True)
-
-    def reset(self) -> None:
-        pass
+        self.kp = self.check("kp", kp)
+        self.kff_out = self.check("kff_out", kff_out)
+        self.kff_in = self.check("kff_in", kff_in)
+        self.u_max = self.check("u_max", u_max)
 
     def step(self, x_ref: float, v_ref: float, x: float) -> float:
         kff = self.kff_out if v_ref > 0.0 else self.kff_in
@@ -36,22 +40,20 @@ class PositionFeedforward:
         return u
 
 
-class PositionFeedback:
+class PositionFeedback(Block):
     """The feedback term of Eq. 3.22: e = x_ref - x and u = kp e (outputs ``u`` and ``e``).
 
     Used where the feedforward is a block of its own (the adaptive feedforward, Paper B).
+    Stateless (its output list is rewritten every tick).
     """
 
     inputs = ("x_ref", "x")
     outputs = ("u", "e")
-    tunable = ("kp",)
+    parameters = (Param("kp", *_GAIN, tunable=True),)
 
     def __init__(self, kp: float) -> None:
-        self.kp = check_range("kp", kp, 0.0, 1e4)
+        self.kp = self.check("kp", kp)
         self._out = [0.0, 0.0]
-
-    def reset(self) -> None:
-        pass
 
     def step(self, x_ref: float, x: float) -> list[float]:
         e = x_ref - x

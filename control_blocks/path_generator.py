@@ -16,6 +16,7 @@ The position reference is the exact integral of the piecewise-linear velocity re
 segment ends exactly on its point. Time is counted in ticks of the fixed sample time, never read
 from a clock. A controlled stop ramps every actuator's velocity to zero at no more than its
 acceleration limit, all reaching zero together; then the generator holds its reference.
+The whole planned path and where the generator is on it is its state (``PathGeneratorState``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
+from control_blocks.base import Block, Param
 from control_blocks.validation import ParameterError, check_positive, check_range, check_sample_time
 
 # Limits on what a path may ask of the generator (runtime/core/paths.py refuses a file beyond them
@@ -86,12 +88,32 @@ class PathState(Enum):
     STOPPING = "stopping"
 
 
-class TrapezoidalPathGenerator:
+@dataclass(frozen=True)
+class PathGeneratorState:
+    """Everything the generator's next outputs depend on: the planned path and the phase."""
+
+    mode: PathState
+    segments: tuple[Segment, ...]
+    seg_index: int
+    t: float  # time within the segment (RUNNING) or since the stop began (STOPPING)
+    elapsed_s: float
+    total_s: float
+    track_measured: bool
+    stop_v0: tuple[float, ...]
+    stop_x0: tuple[float, ...]
+    stop_decel: tuple[float, ...]
+    stop_duration: float
+    out: tuple[float, ...]  # the last references: held while IDLE, the start of a stop
+
+
+class TrapezoidalPathGenerator(Block):
     """Point-to-point trapezoidal references for N actuators; see the module docstring.
 
     Ports: inputs ``x_<axis>`` (measured positions, used as the start of a new path and as the
     held reference before any path ran); outputs ``x_ref_<axis>`` then ``v_ref_<axis>``.
     """
+
+    parameters = (Param("axes", kind="names"), Param("u_threshold", 0.0, 1.0, lo_open=True))
 
     def __init__(self, ts: float, axes: Sequence[AxisLimits], u_threshold: float = 0.8) -> None:
         self.ts = check_sample_time(ts)
@@ -101,7 +123,7 @@ class TrapezoidalPathGenerator:
         if len(set(names)) != len(names):
             raise ParameterError(f"parameter 'axes' has duplicate names: {names}")
         self.axes = tuple(axes)
-        self.u_threshold = check_range("u_threshold", u_threshold, 0.0, 1.0, lo_open=True)
+        self.u_threshold = self.check("u_threshold", u_threshold)
         self.n = len(axes)
         self.inputs = tuple(f"x_{a.name}" for a in axes)
         self.outputs = tuple(f"x_ref_{a.name}" for a in axes) + tuple(
@@ -206,7 +228,10 @@ class TrapezoidalPathGenerator:
 
     # ---- commands (take effect at the next step) -----------------------------------------
     def reset(self) -> None:
-        """Forget any path; hold the measured position from the next step on."""
+        """Forget any path; hold the measured position from the next step on.
+
+        The last references (``reference_positions()``) stay until that step replaces them.
+        """
         self.state = PathState.IDLE
         self._segments: list[Segment] = []
         self._seg_index = 0
@@ -214,11 +239,48 @@ class TrapezoidalPathGenerator:
         self._elapsed_s = 0.0
         self._total_s = 0.0
         self._track_measured = True
-        self._hold = [0.0] * self.n
         self._stop_v0 = [0.0] * self.n
         self._stop_x0 = [0.0] * self.n
         self._stop_decel = [0.0] * self.n
         self._stop_duration = 0.0
+
+    def get_state(self) -> PathGeneratorState:
+        return PathGeneratorState(
+            mode=self.state,
+            segments=tuple(self._segments),
+            seg_index=self._seg_index,
+            t=self._t,
+            elapsed_s=self._elapsed_s,
+            total_s=self._total_s,
+            track_measured=self._track_measured,
+            stop_v0=tuple(self._stop_v0),
+            stop_x0=tuple(self._stop_x0),
+            stop_decel=tuple(self._stop_decel),
+            stop_duration=self._stop_duration,
+            out=tuple(self._out),
+        )
+
+    def set_state(self, state: PathGeneratorState) -> None:
+        n = self.n
+        if (
+            not all(len(v) == n for v in (state.stop_v0, state.stop_x0, state.stop_decel))
+            or len(state.out) != 2 * n
+            or any(len(seg.start) != n for seg in state.segments)
+        ):
+            raise ValueError(f"not the state of a path generator of {n} axes")
+        self.state = state.mode
+        self._segments = list(state.segments)
+        self._seg_index = state.seg_index
+        self._t = state.t
+        self._elapsed_s = state.elapsed_s
+        self._total_s = state.total_s
+        self._track_measured = state.track_measured
+        # copied into the existing lists: step() and stop() write them in place
+        self._stop_v0[:] = state.stop_v0
+        self._stop_x0[:] = state.stop_x0
+        self._stop_decel[:] = state.stop_decel
+        self._stop_duration = state.stop_duration
+        self._out[:] = state.out
 
     def start(
         self,

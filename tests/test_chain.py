@@ -2,10 +2,13 @@
 
 import copy
 
+import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from config import ConfigError
+from config import CONFIG_DIR, ConfigError
 from runtime.core.chain import Chain, load_controller
 from runtime.core.scheduler import OverrunPolicy
 
@@ -188,3 +191,118 @@ def test_prev_reference_is_the_signal_one_tick_late(tmp_path):
     chain.reset()
     chain.step([5.0])
     assert (chain.signal("total.y"), chain.signal("late.y")) == (5.0, 0.0)
+
+
+# ---- snapshot and restore --------------------------------------------------------------------
+SHIPPED = sorted(CONFIG_DIR.glob("controllers/*.yaml"))
+_LOADED: dict = {}
+# sensor values near the demo pose, with noise: every block (filters, anti-swing) has work to do
+_SENSOR = {"x_slew": 0.0, "x_main": 1.30, "x_knuckle": 1.75, "wire_length": 2.0}
+_SENSOR |= {"p_slew_a": 2.0e6, "p_slew_b": 2.1e6}
+_NOISE = {"p_slew_a": 1e4, "p_slew_b": 1e4, "alpha": 0.02, "beta": 0.02}
+
+
+def _shipped(path):
+    if path not in _LOADED:
+        _LOADED[path] = load_controller(path)
+    return _LOADED[path]
+
+
+def _inputs(cfg, rng, k):
+    """Seeded sensor readings that move along with tick k (so filters and paths differ)."""
+    return [
+        _SENSOR.get(n, 0.0) + 0.01 * np.sin(0.02 * k) + _NOISE.get(n, 1e-3) * rng.standard_normal()
+        for n in cfg.inputs
+    ]
+
+
+def _run(chain, ticks, seed, k0):
+    """``ticks`` ticks from tick k0; every output and signal of every tick, as bytes."""
+    rng = np.random.default_rng(seed)
+    seen = []
+    for k in range(k0, k0 + ticks):
+        out = chain.step(_inputs(chain.cfg, rng, k))
+        seen.extend(out)
+        seen.extend(chain.signals)
+    return np.array(seen).tobytes()
+
+
+def _path_of(chain):
+    nodes = [n for n in chain.nodes if n.type == "path_generator"]
+    return nodes[0].block if nodes else None
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    file=st.sampled_from(SHIPPED),
+    before=st.integers(0, 600),
+    after=st.integers(1, 200),
+    stop_at=st.none() | st.integers(0, 600),
+    seed=st.integers(0, 2**16),
+)
+def test_restoring_a_snapshot_repeats_the_next_ticks_bit_for_bit(
+    file, before, after, stop_at, seed
+):
+    """Over every shipped chain: run, snapshot mid-path (or mid-stop), run N ticks; restore and
+    the same N ticks give the same outputs and signals to the last bit - in the same chain,
+    and in a fresh chain built from the same config."""
+    cfg = _shipped(file)
+    chain = Chain(cfg, profile=False)
+    path = _path_of(chain)
+    if path is not None:
+        path.start([[0.3, 1.40, 1.65], [0.1, 1.35, 1.80]], start=[0.0, 1.30, 1.75])
+    rng = np.random.default_rng(seed)
+    for k in range(before):
+        if path is not None and k == stop_at:
+            path.stop()
+        chain.step(_inputs(cfg, rng, k))
+    snap = chain.snapshot()
+    first = _run(chain, after, seed + 1, before)
+    chain.restore(snap)
+    assert repr(chain.snapshot()) == repr(snap)  # repr: a NaN state equals itself
+    assert _run(chain, after, seed + 1, before) == first
+    fresh = Chain(cfg, profile=False)
+    fresh.restore(snap)
+    assert _run(fresh, after, seed + 1, before) == first
+
+
+def test_snapshot_holds_the_unit_delays_and_tuned_parameters(tmp_path, path_cfg_file):
+    """The @prev values and a parameter changed at run time come back with a snapshot."""
+    data = {
+        "name": "delay",
+        "inputs": ["x_slew"],
+        "outputs": ["total.y"],
+        "blocks": [
+            {
+                "name": "total",
+                "type": "sum",
+                "params": {"weights": [1.0, 1.0]},
+                "connect": {"x0": "x_slew", "x1": "total.y@prev"},
+            }
+        ],
+    }
+    chain = Chain(load_controller(write(tmp_path, data)))
+    for x in (1.0, 2.0):
+        chain.step([x])
+    snap = chain.snapshot()
+    assert chain.step([3.0]) == [6.0]
+    chain.reset()
+    chain.restore(snap)
+    assert chain.outputs == [3.0]  # the outputs as they were at the snapshot
+    assert chain.step([3.0]) == [6.0]  # 3 + the delayed 3
+
+    pff = Chain(load_controller(path_cfg_file))
+    pff.prepare_parameter("pff_main", "kp", 6.0)()
+    snap = pff.snapshot()
+    fresh = Chain(load_controller(path_cfg_file))
+    fresh.restore(snap)
+    assert fresh.block("pff_main").kp == 6.0 and fresh.by_name["pff_main"].params["kp"] == 6.0
+
+
+def test_a_snapshot_of_another_chain_is_refused(tmp_path, path_cfg_file):
+    chain = Chain(load_controller(path_cfg_file))
+    other = Chain(load_controller(CONFIG_DIR / "controllers" / "anti_swing_2d.yaml"))
+    before = chain.snapshot()
+    with pytest.raises(ValueError, match="the snapshot is of another chain"):
+        chain.restore(other.snapshot())
+    assert chain.snapshot() == before

@@ -10,12 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from config import ConfigError, CraneConfig, Section, is_file, show
 from control_blocks.adaptive import DifferentialAdaptiveFeedforward
 from control_blocks.anti_swing import AntiSwingVelocity
 from control_blocks.arithmetic import Saturation, WeightedSum
+from control_blocks.base import Block
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
@@ -33,7 +33,7 @@ class BuildContext:
     crane: CraneConfig
 
 
-Builder = Callable[[Section, str | None, BuildContext], Any]
+Builder = Callable[[Section, str | None, BuildContext], Block]
 
 
 def _actuator(axis: str | None, ctx: BuildContext, params: Section):
@@ -84,6 +84,7 @@ def _position_feedback(p: Section, axis: str | None, ctx: BuildContext) -> Posit
 
 
 def _adaptive(p: Section, axis: str | None, ctx: BuildContext) -> DifferentialAdaptiveFeedforward:
+    state_file = p.string("state_file", None) if p.has("state_file") else None
     block = DifferentialAdaptiveFeedforward(
         ctx.ts,
         rule=p.string("rule", "mit", choices=("mit", "sign_sign")),
@@ -94,11 +95,11 @@ def _adaptive(p: Section, axis: str | None, ctx: BuildContext) -> DifferentialAd
         z_max=p.number("z_max", 200.0),
         k_tanh=p.number("k_tanh", 100.0),
         freeze=p.boolean("freeze", False),
+        state_file=state_file,
     )
-    block.state_file = p.string("state_file", None) if p.has("state_file") else None
-    if block.state_file and is_file(Path(block.state_file)):
+    if state_file and is_file(Path(state_file)):  # learned gains of an earlier run
         try:
-            block.load(block.state_file)
+            block.load(state_file)
         except (OSError, ValueError) as exc:
             raise p.error("state_file", str(exc)) from None
     return block
@@ -137,61 +138,56 @@ def _high_pass(p: Section, axis: str | None, ctx: BuildContext) -> HighPass:
 
 @dataclass(frozen=True)
 class BlockType:
-    """How a block type is built, the parameters it reads and whether it takes an ``axis:``."""
+    """A chain type name: its block class (which declares the parameters), how it is built from
+    YAML, and whether it takes an ``axis:``."""
 
+    cls: type[Block]
     build: Builder
-    params: tuple[str, ...]
     axis: bool = False
 
+    @property
+    def params(self) -> tuple[str, ...]:
+        return self.cls.parameter_names()
 
-_INTEGRATOR = ("initial", "lower", "upper", "leak_tc")
-_DEADBAND = ("u_out", "u_in", "transition")
 
 BLOCK_TYPES: dict[str, BlockType] = {
-    "path_generator": BlockType(_path_generator, ("axes", "u_threshold")),
-    "position_feedforward": BlockType(
-        _position_feedforward, ("kp", "kff_out", "kff_in", "u_max"), axis=True
-    ),
-    "position_feedback": BlockType(_position_feedback, ("kp",), axis=True),
-    "adaptive_feedforward": BlockType(
-        _adaptive,
-        ("rule", "gamma", "z_out", "z_in", "z_min", "z_max", "k_tanh", "freeze", "state_file"),
-    ),
-    "anti_swing": BlockType(
-        _anti_swing,
-        ("ka", "zeta", "planar", "x_t", "max_rate", "max_slew_rate", "det_full"),
-    ),
-    "deadband": BlockType(_deadband(DeadbandCompensation), _DEADBAND, axis=True),
+    "path_generator": BlockType(TrapezoidalPathGenerator, _path_generator),
+    "position_feedforward": BlockType(PositionFeedforward, _position_feedforward, axis=True),
+    "position_feedback": BlockType(PositionFeedback, _position_feedback, axis=True),
+    "adaptive_feedforward": BlockType(DifferentialAdaptiveFeedforward, _adaptive),
+    "anti_swing": BlockType(AntiSwingVelocity, _anti_swing),
+    "deadband": BlockType(DeadbandCompensation, _deadband(DeadbandCompensation), axis=True),
     "deadband_continuous": BlockType(
-        _deadband(ContinuousDeadbandCompensation), _DEADBAND, axis=True
+        ContinuousDeadbandCompensation, _deadband(ContinuousDeadbandCompensation), axis=True
     ),
-    "high_pass": BlockType(_high_pass, ("tf", "wf")),
-    "low_pass": BlockType(lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf")), ("wf",)),
+    "high_pass": BlockType(HighPass, _high_pass),
+    "low_pass": BlockType(LowPass, lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf"))),
     "band_pass_adaptive": BlockType(
+        AdaptiveBandPass,
         lambda p, axis, ctx: AdaptiveBandPass(
             ctx.ts, p.number("wf_min", 0.1), p.number("wf_max", 1000.0)
         ),
-        ("wf_min", "wf_max"),
     ),
     "integrator": BlockType(
-        lambda p, axis, ctx: BackwardEulerIntegrator(ctx.ts, **_integrator_params(p)), _INTEGRATOR
+        BackwardEulerIntegrator,
+        lambda p, axis, ctx: BackwardEulerIntegrator(ctx.ts, **_integrator_params(p)),
     ),
     "conditional_integrator": BlockType(
+        ConditionalIntegrator,
         lambda p, axis, ctx: ConditionalIntegrator(
             ctx.ts, p.number("u_limit", 0.99), **_integrator_params(p)
         ),
-        ("u_limit", *_INTEGRATOR),
     ),
     "differentiator": BlockType(
+        BackwardDifference,
         lambda p, axis, ctx: BackwardDifference(
             ctx.ts, p.number("wf", None) if p.has("wf") else None
         ),
-        ("wf",),
     ),
-    "sum": BlockType(lambda p, axis, ctx: WeightedSum(p.numbers("weights")), ("weights",)),
+    "sum": BlockType(WeightedSum, lambda p, axis, ctx: WeightedSum(p.numbers("weights"))),
     "saturation": BlockType(
+        Saturation,
         lambda p, axis, ctx: Saturation(p.number("lower", -1.0), p.number("upper", 1.0)),
-        ("lower", "upper"),
     ),
 }
 
@@ -203,7 +199,7 @@ def build_block(
     ctx: BuildContext,
     where: Section,
     name: str = "",
-) -> Any:
+) -> Block:
     """Build one block; constructor errors become ConfigErrors naming the file and key.
 
     A parameter the type does not read is refused (a misspelt gain would otherwise be
@@ -216,9 +212,10 @@ def build_block(
             "type", f"unknown block type {show(type_name)} (known: {', '.join(BLOCK_TYPES)})"
         )
     block = f"block {name!r} ({type_name})" if name else f"block type {type_name}"
+    declared = kind.params
     for key in params.names():
-        if key not in kind.params:
-            known = ", ".join(kind.params) or "none"
+        if key not in declared:
+            known = ", ".join(declared) or "none"
             raise params.error(key, f"unknown parameter of {block} (known parameters: {known})")
     if axis is not None and not kind.axis:
         raise where.error("axis", f"{block} takes no axis")

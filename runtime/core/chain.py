@@ -8,18 +8,25 @@ An input may also connect to ``<signal>@prev``: that signal's value in the previ
 in the first), the unit delay that closes a loop from a later block back to an earlier one,
 for example the valve command back to an anti-swing integrator that must stop while it
 saturates.
+
+The chain knows its blocks only through the block contract (``control_blocks.base.Block``):
+ports, ``step``, tunable parameters, ``get_state``/``set_state``. ``snapshot()`` captures the
+whole chain's state as one immutable value and ``restore()`` puts it back, so a run can be
+continued, or replayed, from any tick.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
 from config import ConfigError, CraneConfig, Section, crane_of, load_yaml, show
 from contracts.signals import SIGNAL_CHANNELS, VALVES
+from control_blocks.base import Block
 from runtime.core.block_types import BuildContext, build_block
 from runtime.core.rt import RtSettings, parse_rt
 from runtime.core.scheduler import OverrunPolicy
@@ -30,7 +37,7 @@ from runtime.core.timing import ExecStats
 class Node:
     name: str
     type: str
-    block: Any
+    block: Block
     params: dict
     axis: str | None
     in_idx: tuple[int, ...]
@@ -167,6 +174,22 @@ def load_controller(path: str | Path) -> ControllerConfig:
     return cfg
 
 
+@dataclass(frozen=True)
+class ChainSnapshot:
+    """The state of a chain between two ticks, as one immutable value (``Chain.snapshot``).
+
+    ``signals`` is the whole signal vector: the chain inputs, every block output and the
+    ``@prev`` slots; the unit delays of the next tick are taken from it, so the delayed values
+    are in it too. ``tuned`` holds each block's tunable parameters as they are now (a run may
+    have changed them), ``layout`` which chain it fits.
+    """
+
+    layout: tuple[tuple[str, str], ...]  # (block name, type), in execution order
+    blocks: tuple[Any, ...]  # each block's get_state(), in execution order
+    tuned: tuple[tuple[tuple[str, Any], ...], ...]  # each block's (tunable parameter, value)
+    signals: tuple[float, ...]
+
+
 PREV = "@prev"  # suffix of a signal name: its value in the previous tick
 _ENTRY_KEYS = ("_key", "name", "type", "axis", "axes", "params", "connect", "outputs")
 
@@ -213,7 +236,8 @@ class Chain:
         self.n_inputs = len(cfg.inputs)
         self._out_idx = tuple(index[n] for n in cfg.outputs)
         self.outputs = [0.0] * len(cfg.outputs)
-        self._plan = tuple((n.block.step, n.in_idx, n.out_idx, n.stats) for n in self.nodes)
+        self._plan = tuple(_plan_entry(n) for n in self.nodes)
+        self._layout = tuple((n.name, n.type) for n in self.nodes)
 
     def _check_path_axes_reach_valves(self, index: dict[str, int], root: Section) -> None:
         """Every axis a path generator drives must reach its valve output ``u_<axis>``.
@@ -322,18 +346,26 @@ class Chain:
         for i in range(self.n_inputs):
             s[i] = inputs[i]
         self.ticks += 1
-        perf = time.perf_counter_ns if self.profile and self.ticks > self._warmup else None
-        for fn, in_idx, out_idx, stats in self._plan:
-            if perf is not None:
+        # two copies of the block loop, so the untimed one tests no flag per block
+        if self.profile and self.ticks > self._warmup:
+            perf = time.perf_counter_ns
+            for fn, get, spread, o, outs, stats in self._plan:
                 t = perf()
-            r = fn(*[s[i] for i in in_idx])
-            if len(out_idx) == 1:
-                s[out_idx[0]] = r
-            else:
-                for j, i in enumerate(out_idx):
-                    s[i] = r[j]
-            if perf is not None:
+                r = fn(*get(s)) if spread else fn(get(s))
+                if outs is None:
+                    s[o] = r
+                else:
+                    for j, i in outs:
+                        s[i] = r[j]
                 stats.add(perf() - t)
+        else:
+            for fn, get, spread, o, outs, _ in self._plan:
+                r = fn(*get(s)) if spread else fn(get(s))
+                if outs is None:
+                    s[o] = r
+                else:
+                    for j, i in outs:
+                        s[i] = r[j]
         out = self.outputs
         for j, i in enumerate(self._out_idx):
             out[j] = s[i]
@@ -345,17 +377,49 @@ class Chain:
         for i in range(len(self.signals)):
             self.signals[i] = 0.0
 
+    # ---- state (never on the tick path) ----
+    def snapshot(self) -> ChainSnapshot:
+        """Every block's state, the tuned parameters and the signal vector, between ticks."""
+        return ChainSnapshot(
+            layout=self._layout,
+            blocks=tuple(n.block.get_state() for n in self.nodes),
+            tuned=tuple(
+                tuple((p, n.block.get_parameter(p)) for p in n.block.tunable) for n in self.nodes
+            ),
+            signals=tuple(self.signals),
+        )
+
+    def restore(self, snap: ChainSnapshot) -> None:
+        """Put a snapshot back: the next ticks compute what they computed after it was taken.
+
+        The snapshot must come from a chain of the same config (same blocks, same signals);
+        raises ValueError, changing nothing, when it does not fit.
+        """
+        if snap.layout != self._layout or len(snap.signals) != len(self.signals):
+            raise ValueError(
+                f"the snapshot is of another chain ({len(snap.layout)} blocks, "
+                f"{len(snap.signals)} signals; this one: {len(self.nodes)}, {len(self.signals)})"
+            )
+        for node, state, tuned in zip(self.nodes, snap.blocks, snap.tuned, strict=True):
+            for param, value in tuned:
+                node.block.set_parameter(param, value)
+                node.params[param] = value
+            node.block.set_state(state)
+        self.signals[:] = snap.signals
+        for j, i in enumerate(self._out_idx):
+            self.outputs[j] = self.signals[i]
+
     def signal(self, name: str) -> float:
         return self.signals[self.signal_index[name]]
 
-    def block(self, name: str) -> Any:
+    def block(self, name: str) -> Block:
         return self.by_name[name].block
 
     def save_states(self) -> list[str]:
         """Save every block that keeps learned state (``state_file`` set); returns the files."""
         saved = []
         for n in self.nodes:
-            f = getattr(n.block, "state_file", None)
+            f = n.block.state_file
             if f:
                 n.block.save(f)
                 saved.append(f)
@@ -365,7 +429,7 @@ class Chain:
         return {n.name: n.stats.summary_us() for n in self.nodes}
 
     # ---- parameter changes ----
-    def prepare_parameter(self, block_name: str, param: str, value: Any):
+    def prepare_parameter(self, block_name: str, param: str, value: Any) -> Callable[[], None]:
         """Validate a parameter change now; return a function that applies it atomically.
 
         The change is checked by building a fresh block with the new parameter set through the
@@ -376,7 +440,7 @@ class Chain:
         node = self.by_name.get(block_name)
         if node is None:
             raise ValueError(f"unknown block {block_name!r} (blocks: {', '.join(self.by_name)})")
-        tunable = getattr(node.block, "tunable", ())
+        tunable = node.block.tunable
         if param not in tunable:
             allowed = ", ".join(tunable) or "none"
             raise ValueError(
@@ -388,10 +452,27 @@ class Chain:
             candidate = build_block(node.type, params, node.axis, self.ctx, where)
         except ConfigError as exc:
             raise ValueError(f"block {block_name!r}: {exc}") from None
-        new_value = getattr(candidate, param)
+        new_value = candidate.get_parameter(param)
 
         def apply() -> None:
-            setattr(node.block, param, new_value)
+            node.block.set_parameter(param, new_value)
             node.params[param] = value
 
         return apply
+
+
+def _plan_entry(node: Node) -> tuple:
+    """(step, gather, spread, out, outs, stats): what a tick needs of one block, no names.
+
+    ``gather(signals)`` is an itemgetter over the input slots: the one value of a one-input
+    block (passed as is), else a tuple spread into ``step``. A one-output block's result goes
+    to slot ``out`` (``outs`` None); otherwise ``outs`` pairs each result index with its slot.
+    """
+    n_in = len(node.in_idx)
+    if n_in == 0:
+        gather, spread = (lambda s: ()), True
+    else:
+        gather, spread = itemgetter(*node.in_idx), n_in > 1
+    outs = None if len(node.out_idx) == 1 else tuple(enumerate(node.out_idx))
+    out = node.out_idx[0] if node.out_idx else -1
+    return (node.block.step, gather, spread, out, outs, node.stats)
