@@ -4,30 +4,41 @@ deterministic replay and bit-identical simulated runs."""
 import numpy as np
 import pytest
 
-from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.apps.sim import run_path
+from config import CONFIG_DIR
+from plant_emulator.ideal_actuators import ideal_hal
+from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
 from runtime.core.clock import SimulatedClock
+from runtime.core.hal_io import HalIO
 from runtime.core.loop import ControlLoop
+from runtime.core.paths import load_path
 from runtime.core.recorder import TickRecorder
 from runtime.core.replay import outputs_identical, replay
 
 AXES = ("slew", "main", "knuckle")
-START = [0.0, 1.30, 1.90]
 PATH = [[0.5, 1.45, 1.75], [0.2, 1.35, 1.85]]
 
 
-class PlantIO:
+def start_pose(cfg):
+    return load_path(CONFIG_DIR / "paths" / "demo.yaml", cfg.crane, AXES).start
+
+
+class PlantIO(HalIO):
+    """The ideal actuators' HAL through HalIO, as the service runs it; ``written`` is what the
+    valves hold after each write or safe state."""
+
     def __init__(self, cfg):
-        self.plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
+        self.plant = ideal_hal(cfg.crane, AXES, cfg.ts, start_pose(cfg))
+        super().__init__(self.plant, cfg.inputs, cfg.outputs)
         self.written = []
 
-    def read_inputs(self):
-        return self.plant.read()
-
     def write_outputs(self, outputs):
-        self.written.append(list(outputs))
-        self.plant.step(outputs)
+        super().write_outputs(outputs)
+        self.written.append(list(self.plant.commands))
+
+    def safe_state(self):
+        super().safe_state()
+        self.written.append(list(self.plant.commands))
 
 
 @pytest.fixture
@@ -150,10 +161,94 @@ def test_replay_reproduces_recorded_outputs_exactly(cfg):
     assert not outputs_identical(rec, replay(cfg, rec))
 
 
+def _run_with_plan(loop, plan, ticks, first=0):
+    for k in range(first, first + ticks):
+        if k in plan:
+            kind, args = plan[k]
+            loop.submit(kind, **args)
+        loop.tick(k)
+
+
+class _Inputs:
+    def __init__(self):
+        self.current = []
+
+    def read_inputs(self):
+        return self.current
+
+    def write_outputs(self, outputs):
+        pass
+
+
+def test_replay_of_a_recording_started_mid_run_restores_its_snapshot(cfg):
+    """A recorder attached while a path runs (after a parameter change) replays bit for bit
+    from the chain snapshot taken when it was attached; a fresh chain would not."""
+    loop, _ = make_loop(cfg)
+    _run_with_plan(
+        loop,
+        {
+            0: ("path_start", {"points": PATH}),
+            400: ("set_param", {"block": "pff_main", "param": "kp", "value": 9.0}),
+        },
+        1000,
+    )
+    assert loop.state.value == "RUNNING"
+    rec = TickRecorder(3, 3)
+    rec.attach(loop.chain)
+    loop.recorder = rec
+    _run_with_plan(
+        loop,
+        {1500: ("set_param", {"block": "pff_knuckle", "param": "kp", "value": 12.0})}
+        | {1700: ("path_stop", {})},
+        1500,
+        first=1000,
+    )
+    assert [c.kind for c in rec.commands] == ["set_param", "path_stop"]
+    again = replay(cfg, rec)
+    assert again.count == rec.count == 1500
+    assert outputs_identical(rec, again)
+    # the same inputs through a fresh loop (the old replay) miss the path and the gain change
+    io = _Inputs()
+    fresh = ControlLoop(cfg, io, SimulatedClock(), recorder=TickRecorder(3, 3))
+    for k, row in zip(*rec.rows()[:2], strict=True):
+        io.current = row.tolist()
+        fresh.tick(int(k))
+    assert not outputs_identical(rec, fresh.recorder)
+
+
+def test_replay_after_the_ring_overwrote_the_start_uses_the_oldest_snapshot_held(cfg):
+    """The ring keeps 1200 ticks of 3000, snapshots every 500: the replay starts at the oldest
+    snapshot whose tick is still held (2000) and carries the gain set at tick 1500 with it."""
+    rec = TickRecorder(3, 3, capacity=1200, snapshot_every=500)
+    loop, _ = make_loop(cfg, recorder=rec)
+    plan = {
+        0: ("path_start", {"points": PATH}),
+        1500: ("set_param", {"block": "pff_knuckle", "param": "kp", "value": 12.0}),
+        2400: ("path_stop", {}),
+    }
+    _run_with_plan(loop, plan, 3000)
+    assert rec.overwritten == 1800
+    assert [row for row, _ in rec.snapshots] == [2000, 2500, 3000]
+    start, _ = rec.replay_start()
+    assert start == 200 and rec.rows()[0][start] == 2000
+    again = replay(cfg, rec)
+    assert again.count == 1000 and again.rows()[0][0] == 2000
+    assert outputs_identical(rec, again)
+    assert np.any(again.rows()[2] != 0.0)
+    rec.inputs[int(np.argmax(rec.ticks == 2100)), 1] += 1e-3  # the comparison can fail
+    assert not outputs_identical(rec, replay(cfg, rec))
+
+
+def test_replay_needs_a_snapshot(cfg):
+    rec = TickRecorder(3, 3)
+    rec.record(0, [0.0, 1.3, 1.9], [0.0, 0.0, 0.0])  # never attached to a chain
+    with pytest.raises(ValueError, match="holds no chain snapshot"):
+        replay(cfg, rec)
+
+
 def test_two_simulated_runs_are_bit_identical(cfg):
     def once():
-        plant = IdealActuators(ideal_axes_from_crane(cfg.crane, AXES), cfg.ts, START)
-        return run_path(cfg, plant, PATH)
+        return simulate_path(cfg, ideal_hal(cfg.crane, AXES, cfg.ts, start_pose(cfg)), PATH)
 
     a, b = once(), once()
     assert a.duration_s > 20

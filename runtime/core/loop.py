@@ -62,6 +62,8 @@ class ControlLoop:
         self.io = io
         self.chain = Chain(cfg, profile=profile)
         self.recorder = recorder
+        if recorder is not None:  # the chain's state before the first tick, for replay
+            recorder.attach(self.chain)
         self._on_safe_state = on_safe_state
         self._estop_replies: list[Reply] = []
         self.slot = LatestValueSlot(
