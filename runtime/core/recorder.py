@@ -36,7 +36,7 @@ class TickRecorder:
     capacity: int = 360_000  # one hour at 100 Hz
     count: int = 0
     commands: list[CommandRecord] = field(default_factory=list)
-    # a snapshot costs about a microsecond per block (tuples of floats), once in this many ticks
+    # a snapshot takes 10-16 us on the shipped chains (dev VM), once in this many ticks
     snapshot_every: int = 1000
 
     def __post_init__(self) -> None:
