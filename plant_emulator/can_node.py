@@ -1,25 +1,25 @@
 """`crane emulator --transport can`: the emulator's CAN devices on a python-can bus, in real time.
 
-Runs the plant on its own 10 ms clock (absolute deadlines), exchanging only CAN frames with
-the controller. After a stall of the host it runs the missed ticks back to back (up to
-``MAX_CATCH_UP``), because the real crane does not pause either. On SIGINT/SIGTERM it
-writes the valve modules' counters (commands, rejected
-frames, command timeouts) to ``--summary`` and exits.
+Runs the plant on the runtime's fixed-period scheduler (absolute 10 ms deadlines on the
+monotonic clock), exchanging only CAN frames with the controller. After a stall of the host
+it runs the missed ticks back to back (``catch_up``), because the real crane does not pause
+either. On SIGINT/SIGTERM it writes the valve modules' counters (commands, rejected frames,
+command timeouts) and the scheduler's timing to ``--summary`` and exits.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import signal
-import time
 from pathlib import Path
 
 from contracts.can_frames import open_bus
 from contracts.hal import HalError
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
-
-MAX_CATCH_UP = 10  # ticks run back to back after a stall before the rest are skipped
+from runtime.core.clock import MonotonicClock
+from runtime.core.scheduler import FixedPeriodScheduler, OverrunPolicy
 
 
 def run_can_node(
@@ -31,42 +31,42 @@ def run_can_node(
     summary: str | None,
     max_seconds: float | None = None,
 ) -> int:
+    """Serve the emulated devices until SIGINT/SIGTERM (or ``max_seconds`` of plant time)."""
     try:
         bus = open_bus(interface, channel, **options)
     except HalError as exc:
         print(f"crane emulator: {exc}", flush=True)
         return 1
-    devices = CanDevices(emu, bus, command_timeout_s=command_timeout_s)
-    stop = [False]
+    clock = MonotonicClock()
+    devices = CanDevices(emu, bus, command_timeout_s=command_timeout_s, clock=clock.now_ns)
+    tick_s = emu.params.tick_s
+    # catch_up keeps plant time in step with wall time; the emulator has no safe state
+    sched = FixedPeriodScheduler(clock, round(tick_s * 1e9), OverrunPolicy.CATCH_UP)
+    stopping = [False]
 
-    def on_signal(signum, _frame):
-        stop[0] = True
+    def on_signal(signum, _frame) -> None:
+        stopping[0] = True
+        sched.stop()
+
+    def tick(_k: int) -> bool:
+        devices.tick()
+        return not stopping[0]  # a signal before the loop began stops it here
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    period = round(emu.params.tick_s * 1e9)
-    t0 = time.monotonic_ns()
-    k = 0
-    late = 0
+    max_ticks = None if max_seconds is None else math.ceil(max_seconds / tick_s - 1e-9)
     print(f"emulator CAN devices on {interface}:{channel}", flush=True)
     try:
-        while not stop[0] and (max_seconds is None or k * emu.params.tick_s < max_seconds):
-            devices.tick()
-            k += 1
-            deadline = t0 + k * period
-            behind = (time.monotonic_ns() - deadline) // period
-            if behind > 0:
-                late += 1  # a stall: catch up at once, so plant time keeps up with wall time
-                if behind > MAX_CATCH_UP:
-                    k += behind - MAX_CATCH_UP  # too far behind: skip, keeping phase
-                continue
-            time.sleep(max(deadline - time.monotonic_ns(), 0) / 1e9)
+        if not stopping[0]:
+            sched.run(tick, max_ticks=max_ticks)
     finally:
         status = {
             "ticks": devices.k,
-            "late_ticks": late,
+            # ticks that ended after the next deadline (each then caught up at once)
+            "late_ticks": sched.timing.overruns,
             "bad_frames": devices.bad_frames,
             "valves": devices.status(),
+            "timing": sched.timing.summary(),
         }
         if summary:
             Path(summary).write_text(json.dumps(status, indent=2))

@@ -5,16 +5,20 @@ sensors and truth are published every tick; valves is subscribed ({seq, commands
 (lockstep only), reset, fault, info and shutdown are queries with a reply or an error reply;
 alive is a liveliness token.
 
-In real-time mode the node ticks on its own 10 ms clock with the newest valve command; a
-command older than ``command_timeout_s`` (default 0.1 s) is replaced by neutral, so the crane
-stops if its controller dies. In lockstep mode it advances only on a step request, for
-deterministic cross-process tests. Zenoh callbacks only hand data over (a latest-value slot,
-a FIFO of queries); all work happens on the node's own thread.
+In real-time mode the node ticks on the runtime's fixed-period scheduler (absolute 10 ms
+deadlines on the monotonic clock) with the newest valve command; after a stall of the host it
+runs the missed ticks back to back (``catch_up``), because the real crane does not pause
+either. A command older than ``command_timeout_s`` (default 0.1 s) is replaced by neutral, so
+the crane stops if its controller dies. In lockstep mode it advances only on a step request,
+for deterministic cross-process tests. Zenoh callbacks only hand data over (a latest-value
+slot, a queue of queries); all work happens on the node's own thread, which never blocks in a
+Zenoh call, so ``stop()`` ends either mode within a poll interval.
 """
 
 from __future__ import annotations
 
 import contextlib
+import queue
 import signal
 import sys
 import threading
@@ -25,7 +29,6 @@ import msgspec
 
 from config.bus import key, zenoh_config
 from contracts.emulator import (
-    ACTUATORS,
     FAULT_KINDS,
     EmptyRequest,
     ErrorReply,
@@ -56,10 +59,19 @@ from contracts.emulator import (
     decode_request,
     encode,
 )
+from contracts.signals import ACTUATORS, VALVES
 from plant_emulator.model import CraneEmulator
 from plant_emulator.sensors import SensorSample
+from runtime.core.clock import MonotonicClock
+from runtime.core.scheduler import FixedPeriodScheduler, OverrunPolicy
+from runtime.core.timing import LoopTiming
 
 __all__ = ["FAULT_KINDS", "EmulatorNode", "main", "sample_to_json", "truth_to_json"]
+
+NEUTRAL = (0.0,) * len(VALVES)
+QUERY_QUEUE = 256  # pending queries; beyond that one is answered "busy" at once
+POLL_S = 0.1  # lockstep: longest wait for a query before the stop flag is looked at again
+_WAKE = object()  # put by stop() so a waiting lockstep node wakes at once
 
 
 def sensor_message(seq: int, s: SensorSample) -> SensorMessage:
@@ -124,7 +136,7 @@ class EmulatorNode:
         self.command_timeout_s = command_timeout_s
         self._listen, self._connect, self._extra = listen, connect, zenoh_extra
         self._latest_command: deque = deque(maxlen=1)  # (monotonic_ns, seq, commands)
-        self._command = [0.0] * 5
+        self._command = list(NEUTRAL)
         self._command_time_ns = 0
         self.command_timeouts = 0
         self.bad_commands = 0
@@ -132,6 +144,9 @@ class EmulatorNode:
         self._valves_decoder = msgspec.json.Decoder(ValvesMessage)
         self.seq = 0
         self._stop = threading.Event()
+        self._queries: queue.Queue = queue.Queue(QUERY_QUEUE)
+        self._scheduler: FixedPeriodScheduler | None = None
+        self.timing: LoopTiming | None = None  # the real-time scheduler's, once it runs
 
     # ---- Zenoh callbacks: parse and hand over, never block, never raise ----
     def _on_valves(self, sample) -> None:
@@ -141,6 +156,14 @@ class EmulatorNode:
             self.bad_commands += 1  # counted and ignored: the last good command stays
             return
         self._latest_command.append((time.monotonic_ns(), msg.seq, list(msg.commands)))
+
+    def _on_query(self, query) -> None:
+        try:
+            self._queries.put_nowait(query)
+        except queue.Full:  # a flood: refuse at once rather than block Zenoh's thread
+            with contextlib.suppress(Exception):
+                query.reply_err(encode(ErrorReply(error="busy: too many pending requests")))
+                query.drop()
 
     # ---- requests ----
     def _handle(self, name: str, raw: bytes) -> msgspec.Struct:
@@ -162,8 +185,7 @@ class EmulatorNode:
                 raise RequestError("step is only accepted in lockstep mode")
             req = decode_request(raw, StepRequest)
             if req.commands is not None:
-                cmds = list(req.commands)
-                self._command = cmds + [0.0] * (5 - len(cmds))
+                self._command = _padded(req.commands)
             return self._tick()
         if name == "reset":
             req = decode_request(raw, ResetRequest)
@@ -178,7 +200,7 @@ class EmulatorNode:
                 )
             except (ValueError, TypeError) as exc:
                 raise RequestError(f"reset refused: {exc}") from None
-            self._command = [0.0] * 5
+            self._command = list(NEUTRAL)
             self._latest_command.clear()
             return ResetReply(tick=emu.tick)
         if name == "fault":
@@ -234,14 +256,14 @@ class EmulatorNode:
         now = time.monotonic_ns()
         try:
             t_ns, _seq, cmds = self._latest_command.popleft()
-            self._command = cmds + [0.0] * (5 - len(cmds))
+            self._command = _padded(cmds)
             self._command_time_ns = t_ns
         except IndexError:
             pass
         if self._command_time_ns and now - self._command_time_ns > self.command_timeout_s * 1e9:
             if any(self._command):
                 self.command_timeouts += 1
-            self._command = [0.0] * 5  # the valves' own command timeout: neutral
+            self._command = list(NEUTRAL)  # the valves' own command timeout: neutral
 
     def _serve(self, queries) -> None:
         """Answer each query: a reply, or an error reply naming what was wrong. Never raises:
@@ -278,40 +300,75 @@ class EmulatorNode:
             )
             self._pub_truth = session.declare_publisher(f"{base}/truth", congestion_control=block)
             session.declare_subscriber(f"{base}/valves", self._on_valves)
-            queryable = session.declare_queryable(f"{base}/*")
+            session.declare_queryable(f"{base}/*", self._on_query)
             token = session.liveliness().declare_token(f"{base}/alive")
             try:
                 if self.mode == "lockstep":
-                    while not self._stop.is_set():
-                        q = queryable.recv()
-                        self._serve([q])
+                    self._run_lockstep()
                 else:
-                    self._run_realtime(queryable)
+                    self._run_realtime()
             finally:
                 token.undeclare()
+                self._refuse_pending()
 
-    def _run_realtime(self, queryable) -> None:
-        period = round(self.emu.params.tick_s * 1e9)
-        t0 = time.monotonic_ns()
-        k = 0
+    def _run_lockstep(self) -> None:
+        # a timed wait, never Zenoh's blocking recv(): stop() and a signal handler get through
         while not self._stop.is_set():
-            pending = []
-            while (q := queryable.try_recv()) is not None:
-                pending.append(q)
-            self._serve(pending)
+            try:
+                q = self._queries.get(timeout=POLL_S)
+            except queue.Empty:
+                continue
+            if q is not _WAKE:
+                self._serve([q])
+
+    def _run_realtime(self) -> None:
+        period = round(self.emu.params.tick_s * 1e9)
+        # catch_up: after a stall the missed ticks run back to back, so plant time keeps up
+        # with wall time (the real crane does not pause); the emulator has no safe state
+        sched = FixedPeriodScheduler(MonotonicClock(), period, OverrunPolicy.CATCH_UP)
+        self._scheduler, self.timing = sched, sched.timing
+        if self._stop.is_set():  # stopped before the loop began
+            return
+
+        def tick(_k: int) -> bool:
+            self._serve(self._pending())
             self._take_command()
             self._tick()
-            k += 1
-            deadline = t0 + k * period
-            behind = (time.monotonic_ns() - deadline) // period
-            if behind > 0:  # a stall: catch up (the real crane does not pause), up to 10 ticks
-                if behind > 10:
-                    k += behind - 10
-                continue
-            time.sleep(max(deadline - time.monotonic_ns(), 0) / 1e9)
+            return not self._stop.is_set()
+
+        sched.run(tick)
+
+    def _pending(self) -> list:
+        out = []
+        with contextlib.suppress(queue.Empty):
+            while True:
+                q = self._queries.get_nowait()
+                if q is not _WAKE:
+                    out.append(q)
+        return out
+
+    def _refuse_pending(self) -> None:
+        """Queries that arrived after the last tick get an answer rather than a timeout."""
+        for query in self._pending():
+            with contextlib.suppress(Exception):
+                query.reply_err(encode(ErrorReply(error="the emulator node is stopping")))
+            with contextlib.suppress(Exception):
+                query.drop()
 
     def stop(self) -> None:
+        """End ``run()`` after the current tick or request (safe from any thread or a signal
+        handler)."""
         self._stop.set()
+        if self._scheduler is not None:
+            self._scheduler.stop()
+        with contextlib.suppress(queue.Full):
+            self._queries.put_nowait(_WAKE)
+
+
+def _padded(commands) -> list[float]:
+    """A command list of 4 or 5 values as the full valve vector (a missing winch is neutral)."""
+    cmds = list(commands)
+    return cmds + list(NEUTRAL[len(cmds) :])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -391,15 +448,20 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     def on_signal(signum, frame) -> None:
-        # realtime: finish the tick and close the session cleanly; lockstep blocks in recv(),
-        # so interrupt it. Installed explicitly, so SIGTERM (systemd, the demo) stops the node
-        # too, and an inherited "ignore SIGINT" (a background job) does not make it unstoppable.
+        # either mode finishes its tick or request and closes the session cleanly. Installed
+        # explicitly, so SIGTERM (systemd, the demo) stops the node too, and an inherited
+        # "ignore SIGINT" (a background job) does not make it unstoppable.
         node.stop()
-        if node.mode == "lockstep":
-            raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    with contextlib.suppress(KeyboardInterrupt):
-        node.run()
+    node.run()
+    if node.timing is not None:
+        tm = node.timing
+        with contextlib.suppress(OSError):  # the reader may have gone
+            print(
+                f"emulator node stopped: {tm.ticks} ticks, {tm.overruns} late (overran the "
+                f"period), max lateness {tm.max_lateness_ns / 1e6:.1f} ms",
+                flush=True,
+            )
     return 0

@@ -4,6 +4,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from config.bus import zenoh_config
 from plant_emulator.model import CraneEmulator
-from plant_emulator.node import FAULT_KINDS, sample_to_json, truth_to_json
+from plant_emulator.node import FAULT_KINDS, EmulatorNode, sample_to_json, truth_to_json
 
 zenoh = pytest.importorskip("zenoh")
 
@@ -278,6 +279,41 @@ def test_realtime_node_stops_cleanly_on_a_signal(signum):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+@pytest.mark.parametrize("attempt", range(5))
+def test_lockstep_node_stops_cleanly_on_sigterm(attempt):
+    """A lockstep node waits for requests; SIGTERM must still end it with exit code 0, every
+    time (it used to sit in Zenoh's blocking recv(), and a thread left there at interpreter
+    exit aborted with "FATAL: exception not rethrown", rc 134)."""
+    proc, _ = start_node("--mode", "lockstep", "--id", f"ls{attempt}")
+    try:
+        assert proc.stdout.readline().startswith("emulator node"), proc.stderr.read()
+        time.sleep(0.2 * attempt)  # at different moments of its wait
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+        err = proc.stderr.read()
+        assert "Traceback" not in err and "FATAL" not in err, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_stop_ends_a_node_thread_without_a_request(mode):
+    """stop() from another thread ends run() promptly in either mode, with no query needed
+    to wake it."""
+    emu = CraneEmulator()
+    for _ in range(3):
+        node = EmulatorNode(emu, "st1", mode, (f"tcp/127.0.0.1:{free_port()}",))
+        thread = threading.Thread(target=node.run, daemon=True)
+        thread.start()
+        time.sleep(1.0)  # the session is open and the node is waiting or ticking
+        node.stop()
+        thread.join(timeout=5)
+        assert not thread.is_alive(), f"{mode} node did not stop"
+        if mode == "realtime":
+            assert node.timing is not None and node.timing.ticks > 10
 
 
 def test_a_bad_auth_file_is_a_one_line_error(tmp_path):
