@@ -6,33 +6,30 @@ commands checked (length, checksum, counter, range) and a bad one ignored and co
 commands have started, when valid ones stop for ``command_timeout_s`` (default 0.1 s) the
 spool goes to neutral and a fault is latched until a ValveReset frame (after which the
 watchdog re-arms with the next command). Sensors send at their DBC rates. Faults to inject:
-a sensor that stops, garbage frames, error frames (bus-off), a valve that stops reporting.
+a sensor that stops, error frames (bus-off), a valve that stops reporting.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import random
 import time
 from dataclasses import dataclass
 
 import can
 
-from contracts.can_frames import (
-    SECTIONS,
-    SENSOR_SIGNALS,
-    VALVE_NAMES,
-    Counters,
-    MessageMap,
-)
+from contracts.can_frames import SECTIONS, SENSOR_SIGNALS, Counters, MessageMap
+from contracts.signals import VALVES
 from plant_emulator.model import CraneEmulator
+
+STROKE_SECTIONS = SECTIONS[1:4]  # Main, Knuckle, Telescope: the cylinders with a stroke sensor
+PRESSURE_SECTIONS = SECTIONS[:4]  # every cylinder; the winch has no pressure transducers
 
 HEARTBEATS = {
     **{f"Valve_{s}": f"Heartbeat_Valve_{s}" for s in SECTIONS},
     "Slew_Encoder": "Heartbeat_Slew_Encoder",
-    **{f"Stroke_{s}": f"Heartbeat_Stroke_{s}" for s in ("Main", "Knuckle", "Telescope")},
-    **{f"Pressure_{s}": f"Heartbeat_Pressure_{s}" for s in SECTIONS[:4]},
+    **{f"Stroke_{s}": f"Heartbeat_Stroke_{s}" for s in STROKE_SECTIONS},
+    **{f"Pressure_{s}": f"Heartbeat_Pressure_{s}" for s in PRESSURE_SECTIONS},
     "Hook_IMU": "Heartbeat_Hook_IMU",
     "Wire_Sensor": "Heartbeat_Wire_Sensor",
 }
@@ -69,7 +66,6 @@ class CanDevices:
         command_timeout_s: float = 0.1,
         boot_delay_s: float = 0.3,
         clock=time.monotonic_ns,
-        seed: int = 0,
     ) -> None:
         self.emu = emu
         self.bus = bus
@@ -77,18 +73,16 @@ class CanDevices:
         self.timeout_ns = int(command_timeout_s * 1e9)
         self.boot_ns = int(boot_delay_s * 1e9)
         self.clock = clock
-        self.valves = {v: ValveModule(s) for v, s in zip(VALVE_NAMES, SECTIONS, strict=True)}
+        self.valves = {v: ValveModule(s) for v, s in zip(VALVES, SECTIONS, strict=True)}
         self._counters = Counters()
         self._tx_counter: dict[str, int] = {}
         self._tick_ms = round(emu.params.tick_s * 1000)
         self.silenced: set[str] = set()  # sensor messages not sent (fault injection)
-        self._garbage = 0
         self._error_frames = 0
         self.bad_frames = 0  # frames refused (not decodable, or the bus failed)
-        self._rng = random.Random(seed)
         self.start_ns = clock()
         self.k = 0
-        self.sample, self.truth = emu.step([0.0] * 5)
+        self.sample, self.truth = emu.step([0.0] * len(VALVES))
 
     # ---- fault injection ----
     def stop_sensor(self, message: str, stopped: bool = True) -> None:
@@ -98,9 +92,6 @@ class CanDevices:
 
     def silence_valve(self, valve: str, silent: bool = True) -> None:
         self.valves[valve].silent = silent
-
-    def send_garbage(self, n: int = 1) -> None:
-        self._garbage += n
 
     def send_error_frames(self, n: int = 1) -> None:
         self._error_frames += n
@@ -130,10 +121,10 @@ class CanDevices:
             except Exception:  # FrameError, or anything cantools makes of a hostile frame
                 self.bad_frames += 1
                 if self.mm.name_of(msg.arbitration_id) in {f"ValveCmd_{s}" for s in SECTIONS}:
-                    self.valves[VALVE_NAMES[msg.arbitration_id - 0x200]].rejected += 1
+                    self.valves[VALVES[msg.arbitration_id - 0x200]].rejected += 1
                 continue
             if name.startswith("ValveCmd_"):
-                v = self.valves[VALVE_NAMES[SECTIONS.index(name.removeprefix("ValveCmd_"))]]
+                v = self.valves[VALVES[SECTIONS.index(name.removeprefix("ValveCmd_"))]]
                 if not self._counters.check(name, int(sig["AliveCounter"])):
                     v.rejected += 1  # a counter jump: the frame is not trusted, timing goes on
                     continue
@@ -190,15 +181,10 @@ class CanDevices:
         if ms % 100 == 0:
             for node, msg in HEARTBEATS.items():
                 if node.startswith("Valve_") and (
-                    self.valves[VALVE_NAMES[SECTIONS.index(node[6:])]].silent or not booted
+                    self.valves[VALVES[SECTIONS.index(node[6:])]].silent or not booted
                 ):
                     continue
                 self._send(msg, {"NmtState": 5})
-        for _ in range(self._garbage):
-            data = bytes(self._rng.randrange(256) for _ in range(self._rng.choice((3, 8))))
-            frame_id = self._rng.choice((0x181, 0x190, 0x1A0, 0x280, 0x555))
-            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
-        self._garbage = 0
         for _ in range(self._error_frames):
             self.bus.send(
                 can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8, data=bytes(8))
@@ -214,13 +200,13 @@ class CanDevices:
                 due.discard(SENSOR_SIGNALS[ch][0])
         if "SlewAngle" in due:
             self._send("SlewAngle", {"Angle": v["slew_angle"]})
-        for a in ("Main", "Knuckle", "Telescope"):
+        for a in STROKE_SECTIONS:
             if f"Stroke_{a}" in due:
                 vel = self.truth.velocities[a.lower()]
                 self._send(
                     f"Stroke_{a}", {"Position": v[f"{a.lower()}_stroke"], "Velocity": round(vel, 4)}
                 )
-        for a in SECTIONS[:4]:
+        for a in PRESSURE_SECTIONS:
             if f"Pressure_{a}" in due:
                 pa, pb = v[f"p_{a.lower()}_a"], v[f"p_{a.lower()}_b"]
                 self._send(f"Pressure_{a}", {"PressureA": _bar(pa), "PressureB": _bar(pb)})

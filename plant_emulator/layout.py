@@ -6,7 +6,9 @@ constants for numba and the one place where an index gets its meaning.
 
 from __future__ import annotations
 
-CYLINDERS = ("slew", "main", "knuckle", "telescope")
+from contracts.signals import ACTUATORS
+
+CYLINDERS = ACTUATORS  # cylinder block c belongs to actuator ACTUATORS[c]
 N_CYL = 4
 
 # ---- state ---------------------------------------------------------------------------------

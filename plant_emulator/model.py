@@ -14,11 +14,12 @@ from functools import cached_property
 
 import numpy as np
 
-from contracts.signals import check_pose
+from contracts.emulator import CHANNELS
+from contracts.signals import ACTUATORS, check_pose
 from plant_emulator import kernel as K
 from plant_emulator import layout as L
 from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
-from plant_emulator.sensors import CHANNELS, SensorModel, SensorSample
+from plant_emulator.sensors import SensorModel, SensorSample
 
 
 class StabilityError(RuntimeError):
@@ -66,17 +67,6 @@ class GroundTruth:
         return tuple(float(v) for v in self._out[L.O_PAYLOAD : L.O_PAYLOAD + 3])
 
     @cached_property
-    def pressures(self) -> dict[str, tuple[float, float]]:
-        y = self._y
-        return {
-            a: (
-                float(y[L.S_CYL + c * L.CYL_STRIDE + L.C_PA]),
-                float(y[L.S_CYL + c * L.CYL_STRIDE + L.C_PB]),
-            )
-            for c, a in enumerate(ACTUATORS)
-        }
-
-    @cached_property
     def spools(self) -> dict[str, float]:
         y = self._y
         return {
@@ -106,13 +96,6 @@ class GroundTruth:
         """Energy drawn from the supply since reset (J)."""
         return float(self._y[L.S_E_SUPPLY])
 
-    @property
-    def wire_tension(self) -> float:
-        return float(self._out[L.O_TENSION])
-
-
-ACTUATORS = ("slew", "main", "knuckle", "telescope")
-
 
 def _raw_index() -> np.ndarray:
     """State index of each sensor channel's true value (IMU angles are filled in after)."""
@@ -121,7 +104,7 @@ def _raw_index() -> np.ndarray:
         if ch == "slew_angle":
             idx.append(L.S_Q)
         elif ch.endswith("_stroke"):
-            idx.append(L.S_Q + {"main": 1, "knuckle": 2, "telescope": 4}[ch[: -len("_stroke")]])
+            idx.append(L.S_Q + L.CYL_COORD[ACTUATORS.index(ch[: -len("_stroke")])])
         elif ch.startswith("p_"):
             _, act, side = ch.split("_")
             idx.append(
@@ -139,7 +122,6 @@ def _raw_index() -> np.ndarray:
 _RAW_INDEX = _raw_index()
 _IMU_ALPHA = CHANNELS.index("imu_alpha")
 _IMU_BETA = CHANNELS.index("imu_beta")
-COMMANDS = ("slew", "main", "knuckle", "telescope", "winch")
 DEFAULT_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
 
@@ -246,7 +228,7 @@ class CraneEmulator:
         self._m_eq_min = [math.inf] * 4
         grids = {
             a: np.linspace(crane.actuators[a].lower, crane.actuators[a].upper, 4)
-            for a in ("main", "knuckle", "telescope")
+            for a in ACTUATORS[1:]  # the linear cylinders (slew's range is an angle)
         }
         for m_pay in payloads:
             for xm in grids["main"]:

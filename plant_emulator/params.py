@@ -65,10 +65,6 @@ class EmulatorParams:
     stop_omega_h: float
     stop_damping_ratio: float
 
-    @property
-    def substeps(self) -> int:
-        return round(self.tick_s / self.step_s)
-
     def cylinder(self, name: str) -> CylinderSpec:
         return self.cylinders[L.CYLINDERS.index(name)]
 

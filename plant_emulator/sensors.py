@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# the channel names are part of the wire contract; re-exported here for the emulator's modules
-from contracts.emulator import ACTUATORS, CHANNELS, PRESSURES, SPOOLS, STROKES
+# the channel names are the wire contract's
+from contracts.emulator import CHANNELS, PRESSURES, SPOOLS, STROKES
 from plant_emulator.kernel import njit
 
-__all__ = ["ACTUATORS", "CHANNELS", "PRESSURES", "SPOOLS", "STROKES", "SensorModel", "SensorSample"]
+__all__ = ["SensorModel", "SensorSample"]
 _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
 
 
