@@ -5,13 +5,20 @@ proportional to the effective opening (v = Qmax u / A for the chamber being fill
 perfect pressure compensator with no hydraulics, mechanics or load. It exists so the control
 chain can be exercised end to end in tests and in the demo before (and beside) the physical
 emulator; the seed's results are reproduced on the physical model only.
+
+``IdealActuatorHal`` puts it behind the HAL contract (contracts/hal.py), so a test runs the
+double through the same HalIO and service as the emulator; ``IdealActuators`` alone
+(``read()``/``step()``) stays for the benchmarks that time the bare chain.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+
+from contracts.hal import ChannelHealth, Faults, Quality, Reading
+from contracts.signals import SIGNAL_CHANNELS
 
 
 @dataclass(frozen=True)
@@ -61,3 +68,62 @@ def ideal_axes_from_crane(crane, names: Sequence[str]) -> list[IdealAxis]:
             )
         )
     return out
+
+
+class IdealActuatorHal:
+    """The ideal actuators as a HAL: one channel per axis (its ``x_<axis>`` sensor channel),
+    always fresh and OK; each ``write()`` advances one tick, as the sim backend does."""
+
+    def __init__(self, plant: IdealActuators) -> None:
+        self.plant = plant
+        self.valves = tuple(a.name for a in plant.axes)
+        self.channels = tuple(SIGNAL_CHANNELS[f"x_{v}"] for v in self.valves)
+        self.faults = Faults()  # nothing here fails on its own
+        self.truth = None  # positions are all there is, and the sensors read them exactly
+        self._health = {ch: ChannelHealth(period_s=plant.ts) for ch in self.channels}
+        self.commands = [0.0] * len(self.valves)  # what the valves hold now
+        self._disabled = False
+        self._steps = 0
+
+    def read(self) -> Reading:
+        for ch in self.channels:
+            self._health[ch].received += 1
+        return Reading(
+            dict(zip(self.channels, self.plant.x, strict=True)),
+            dict.fromkeys(self.channels, 0.0),
+            dict.fromkeys(self.channels, Quality.OK),
+        )
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        for i, v in enumerate(self.valves):
+            u = float(commands.get(v, 0.0))
+            ok = math.isfinite(u) and not self._disabled
+            self.commands[i] = min(max(u, -1.0), 1.0) if ok else 0.0
+        self.plant.step(self.commands)
+        self._steps += 1
+
+    def safe_state(self) -> None:
+        """Every valve neutral now and until ``reset()``; the next write runs the tick."""
+        self._disabled = True
+        self.commands = [0.0] * len(self.valves)
+
+    def reset(self) -> None:
+        self.faults.clear()
+        self._disabled = False
+
+    def health(self) -> dict[str, ChannelHealth]:
+        return self._health
+
+    def counters(self) -> dict[str, int]:
+        return {"steps": self._steps}
+
+    def close(self) -> None:
+        pass
+
+
+def ideal_hal(
+    crane, names: Sequence[str], ts: float, start: Mapping[str, float]
+) -> IdealActuatorHal:
+    """Ideal actuators ``names`` of ``crane`` (exact kff), at rest at ``start`` (a pose)."""
+    axes = ideal_axes_from_crane(crane, names)
+    return IdealActuatorHal(IdealActuators(axes, ts, [start[n] for n in names]))

@@ -64,8 +64,8 @@ def test_adaptation_removes_most_of_a_20_percent_model_error():
     model, the MIT adaptive feedforward cuts the RMS error by at least 70 % against the fixed
     gain once it has converged, with z-/z+ away from the model's area ratio."""
     pts = knuckle_cycles(22)  # about 1000 s: the MIT rule converges in about 400 s (Paper B)
-    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH)
-    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH)
+    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH, start="reproduce_b")
+    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH, start="reproduce_b")
     f, m = rms_after(fixed, "knuckle", 0.2), rms_after(mit, "knuckle", 0.2)
     assert m <= 0.3 * f
     z = chain.block("aff_knuckle").gains()
@@ -80,9 +80,12 @@ def test_a_trained_crane_stays_trained_on_the_ideal_model(tmp_path):
     saved = tmp_path / "knuckle_gains.json"
     saved.write_text(json.dumps({"rule": "mit", "z_out": 26.51, "z_in": 14.72}))
     pts = knuckle_cycles(8)
-    fixed, _, _ = simulate("path_p_ff", pts)
+    fixed, _, _ = simulate("path_p_ff", pts, start="reproduce_b")
     mit, chain, _ = simulate(
-        "adaptive_mit", pts, prepare=lambda c: c.block("aff_knuckle").load(saved)
+        "adaptive_mit",
+        pts,
+        prepare=lambda c: c.block("aff_knuckle").load(saved),
+        start="reproduce_b",
     )
     z = chain.block("aff_knuckle").gains()
     assert z["z_out"] == pytest.approx(26.51, rel=0.01)

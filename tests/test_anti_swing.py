@@ -62,15 +62,16 @@ def test_parameters_are_checked(crane):
 
 
 def _kicked_swing(ka):
-    from runtime.experiments.reproduce import simulate, swing_angles
+    from runtime.experiments.reproduce import AXES, simulate, start_of, swing_angles
 
     res, _, _ = simulate(
         "anti_swing_2d",
-        [[0.0, 1.30, 1.75]],
+        [[start_of("reproduce_c1")[a] for a in AXES]],  # held where it starts
         payload=62.5,
         impulse=(6.0, 0.0, 0.0),
         hold_s=20.0,
         overrides={"swing": {"ka": ka}},
+        start="reproduce_c1",
     )
     return swing_angles(res)[0]
 
@@ -97,22 +98,17 @@ def test_forced_swing_floor_is_the_quasi_static_angle_of_an_accelerating_tip():
     """A tip accelerating at a constant 0.2 m/s^2 for 20 s: the damped pendulum settles at
     -a/g, so the floor's RMS approaches a/g in the slew-frame angle the motion is along:
     alpha (radial) when the tip runs along the boom, beta (tangential) across it."""
-    from types import SimpleNamespace
-
     from runtime.experiments.reproduce import forced_swing_floor
 
     t = np.arange(2000) * 0.01
 
     def run(slew: float, direction: tuple[float, float]):
-        return SimpleNamespace(
-            truths=[
-                SimpleNamespace(
-                    tip=(0.1 * s * s * direction[0], 0.1 * s * s * direction[1], 3.0),
-                    actuators={"slew": slew},
-                )
-                for s in t
-            ]
-        )
+        """The columns a recorded run gives by name (runtime.apps.sim.SimResult)."""
+        return {
+            "tip_x": 0.1 * t * t * direction[0],
+            "tip_y": 0.1 * t * t * direction[1],
+            "slew_true": np.full_like(t, slew),
+        }
 
     fa, fb = forced_swing_floor(run(0.0, (1.0, 0.0)), zeta=0.7, wire_length=2.0)
     assert fa == pytest.approx(0.2 / 9.81, rel=0.05)
@@ -129,14 +125,14 @@ def test_3d_anti_swing_and_pressure_feedback_on_the_reproduction_path():
     slew-drive oscillation the anti-swing excites in beta (1-5 Hz content halved at least)."""
     from runtime.experiments.reproduce import (
         BETA_BAND_HZ,
-        PATH_3D,
         band_rms,
+        path_3d,
         simulate,
         swing_angles,
     )
 
     runs = {
-        n: simulate(n, PATH_3D, payload=62.5)[0]
+        n: simulate(n, path_3d(), payload=62.5, start="reproduce_c2")[0]
         for n in ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
     }
     rms = {n: np.sqrt(np.mean(np.square(swing_angles(r)), axis=1)) for n, r in runs.items()}

@@ -3,9 +3,11 @@
 import subprocess
 import sys
 
-from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
-from runtime.apps.sim import run_path, tracking_summary
+from config import CONFIG_DIR
+from plant_emulator.ideal_actuators import ideal_hal
+from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
+from runtime.core.paths import load_path
 
 
 def test_crane_demo_runs_on_the_emulator_and_meets_a1():
@@ -25,10 +27,10 @@ def test_path_tracking_on_ideal_actuators_is_tight_and_peaks_near_u_threshold(pa
     """With exact feedforward gains the error is set by the deadband and spool lag only."""
     cfg = load_controller(path_cfg_file)
     axes = ("slew", "main", "knuckle")
-    start = [0.0, 1.30, 1.90]
-    plant = IdealActuators(ideal_axes_from_crane(cfg.crane, axes), cfg.ts, start)
-    res = run_path(cfg, plant, [[1.0, 1.30, 1.90], [0.0, 1.60, 1.50]])
-    s = tracking_summary(res, axes)
+    start = load_path(CONFIG_DIR / "paths" / "demo.yaml", cfg.crane, axes).start
+    hal = ideal_hal(cfg.crane, axes, cfg.ts, start)
+    res = simulate_path(cfg, hal, [[1.0, 1.30, 1.90], [0.0, 1.60, 1.50]])
+    s = res.tracking
     assert s["slew"]["max_abs_error"] < 0.04 and s["main"]["max_abs_error"] < 0.01
     # slew alone in segment 1 runs at u_threshold vmax: the command before the deadband is
     # 0.8 vmax kff = 0.8 * 0.1 * 8.84 = 0.707, plus a small feedback part

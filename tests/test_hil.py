@@ -18,9 +18,9 @@ import sys
 import pytest
 
 from config import CONFIG_DIR
+from io_drivers.sim import SimHal
 from plant_emulator.model import CraneEmulator
-from plant_emulator.sim_plant import EmulatorPlant
-from runtime.apps.sim import run_path, tracking_summary
+from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
 from runtime.core.paths import load_path
 
@@ -50,13 +50,9 @@ def sim_reference():
     cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
     spec = load_path(DEMO, cfg.crane, AXES)
     emu = CraneEmulator()
-    emu.reset(
-        pose={"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}, payload_mass=62.5
-    )
-    res = run_path(
-        cfg, EmulatorPlant(emu, cfg.inputs, cfg.outputs), spec.resolve([0.0, 1.30, 1.90])
-    )
-    return tracking_summary(res, AXES)
+    emu.reset(pose=spec.start, payload_mass=62.5)
+    res = simulate_path(cfg, SimHal(emu), spec.resolve([spec.start[a] for a in AXES]))
+    return res.tracking
 
 
 def run_hil(config, out, netns):

@@ -37,3 +37,31 @@ def test_bad_path_file_is_refused_naming_point_actuator_and_limit(tmp_path, cran
     with pytest.raises(ConfigError) as err:
         load_path(p, crane, AXES)
     assert message in str(err.value), str(err.value)
+
+
+def test_a_path_file_carries_its_scenarios_start_pose(tmp_path, crane):
+    spec = load_path(CONFIG_DIR / "paths" / "demo.yaml", crane, AXES)
+    assert spec.start == {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
+    p = tmp_path / "p.yaml"
+    p.write_text("points:\n  - {main: 1.4}\n")
+    assert load_path(p, crane, AXES).start == {}  # none given: the simulation's rest pose
+    p.write_text("start: {knuckle: 1.75}\npoints:\n  - {main: 1.4}\n")
+    assert load_path(p, crane, AXES).start == {"knuckle": 1.75}
+
+
+@pytest.mark.parametrize(
+    "start, message",
+    [
+        ("{main: 2.5}", "start.main: 2.5 m is above the main limit 1.81 m"),
+        ("{slew: -3}", "start.slew: -3 rad is below the slew limit -1.6 rad"),
+        ("{jib: 1}", "start.jib: 'jib' is no actuator (slew, main, knuckle, telescope)"),
+        ("{main: fast}", "start.main: expected a number"),
+        ("[1.3, 1.9]", "start: expected a mapping"),
+    ],
+)
+def test_a_bad_start_pose_is_refused_naming_the_actuator(tmp_path, crane, start, message):
+    p = tmp_path / "bad.yaml"
+    p.write_text(f"start: {start}\npoints:\n  - {{main: 1.4}}\n")
+    with pytest.raises(ConfigError) as err:
+        load_path(p, crane, AXES)
+    assert message in str(err.value), str(err.value)

@@ -41,7 +41,8 @@ def test_random_paths_are_seeded_and_stay_in_the_surveyed_workspace():
         for name, value in (("slew", slew), ("main", main), ("knuckle", knuckle)):
             lo, hi = reproduce.SURVEY_RANGES[name]
             assert lo <= value <= hi
-    assert a[0][-1] == [reproduce.START[k] for k in ("slew", "main", "knuckle")]
+    home = reproduce.start_of("reproduce_c2")  # back to the scenario's start pose
+    assert a[0][-1] == [home[k] for k in ("slew", "main", "knuckle")]
 
 
 def test_survey_refuses_a_count_below_one_and_writes_nothing(tmp_path, monkeypatch, capsys):

@@ -62,6 +62,20 @@ def test_sim_refuses_a_bad_path_and_a_missing_controller(tmp_path):
     assert r.returncode == 1 and "nope.yaml" in r.stderr
 
 
+def test_sim_starts_at_the_path_files_start_pose(tmp_path):
+    """The scenario's start pose is beside its path: crane sim rests the crane there first."""
+    p = tmp_path / "p.yaml"
+    p.write_text(
+        "start: {slew: 0.2, main: 1.30, knuckle: 1.75, telescope: 2.0}\npoints:\n  - {main: 1.32}\n"
+    )
+    out = tmp_path / "o"
+    r = crane("sim", str(p), "--out", str(out), "--settle", "0.5")
+    assert r.returncode == 0, r.stderr
+    t = read_telemetry(out / "telemetry.csv")
+    assert t["x_knuckle"][0] == pytest.approx(1.75, abs=1e-3)
+    assert t["x_slew"][0] == pytest.approx(0.2, abs=1e-3)
+
+
 def test_plot_draws_the_figures(sim_run):
     _, out = sim_run
     r = crane("plot", str(out))

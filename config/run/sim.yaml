@@ -7,4 +7,5 @@ hal:
   sim:
     payload_mass: 62.5
     wire_length: 2.0
-    pose: {slew: 0.0, main: 1.30, knuckle: 1.90, telescope: 2.0}
+    # no pose: the emulator's rest pose; a scenario's start pose is beside its path, in the
+    # path file (`start:`, which crane sim applies)

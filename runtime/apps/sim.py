@@ -1,124 +1,169 @@
-"""Closed loop in one process on the simulated clock: chain + plant, lockstep, fast as the CPU.
+"""Closed loop in one process on the simulated clock, through the runtime service.
 
-The same ``ControlLoop`` and scheduler as on the target run here; only the clock is logical
-and the I/O is a plant object with ``read()`` (chain inputs) and ``step(commands)`` (one tick).
-Every chain signal is logged every tick, so the result holds references, errors and commands.
+Every in-process run (``crane sim``, ``crane reproduce``, the tests) is the service of
+``crane run``: a HAL (the emulator's sim backend, or a test double such as
+``plant_emulator.ideal_actuators.IdealActuatorHal``), HalIO, the control loop, telemetry and
+the streaming tracking figures (``TrackingStats``), run to the path's end by
+``RuntimeService.run``. What a scenario needs tick by tick (plots, a tail RMS, the payload
+swing) is recorded by ``SignalRecorder`` from the run's ``on_tick`` hook into a preallocated
+array: only the columns asked for, never a per-tick list of objects.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Protocol
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from operator import attrgetter, itemgetter
 
 import numpy as np
 
+from config import Section
+from contracts.hal import Hal
+from control_blocks.path_generator import MAX_POINTS
 from runtime.core.chain import Chain, ControllerConfig
-from runtime.core.clock import SimulatedClock
-from runtime.core.loop import ControlLoop
+from runtime.service.run_config import RunConfig
+from runtime.service.runtime_service import RuntimeService
 
+MAX_SIM_S = 3600.0  # a run still going after this much simulated time is cut there
 
-class Plant(Protocol):
-    def read(self) -> Sequence[float]: ...
-
-    def step(self, commands: Sequence[float]) -> None: ...
-
-
-class _PlantIO:
-    def __init__(self, plant: Plant) -> None:
-        self.plant = plant
-
-    def read_inputs(self) -> Sequence[float]:
-        return self.plant.read()
-
-    def write_outputs(self, outputs: Sequence[float]) -> None:
-        self.plant.step(outputs)
+# ground truth a recorder can take from a HAL that reports it (the sim backend's ``truth``),
+# named as the telemetry columns are
+TRUTH: dict[str, Callable] = {
+    "alpha_true": attrgetter("alpha"),
+    "beta_true": attrgetter("beta"),
+    "tip_x": lambda tr: tr.tip[0],
+    "tip_y": lambda tr: tr.tip[1],
+    "tip_z": lambda tr: tr.tip[2],
+    "slew_true": lambda tr: tr.actuators["slew"],
+}
 
 
 @dataclass
 class SimResult:
-    t: np.ndarray  # s, logical time of each tick
-    signals: np.ndarray  # (ticks, n_signals): every chain signal
+    t: np.ndarray  # s, logical time of each recorded tick
+    signals: np.ndarray  # (ticks, columns): the recorded chain signals, then the truth columns
     names: list[str]
     duration_s: float
     overruns: int
     fault: str | None
+    why: str = "done"  # why the run ended (RuntimeService.run)
+    summary: dict = field(default_factory=dict)  # the service's summary of the run
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[:, self.names.index(name)]
 
+    @property
+    def tracking(self) -> dict[str, dict[str, float]]:
+        """Per actuator: max and RMS of x_ref - x, peak |u| sent (the service's TrackingStats)."""
+        return self.summary["actuators"]
 
-class SignalLog:
-    """Every chain signal, every tick, into a preallocated array."""
 
-    def __init__(self, chain: Chain, capacity: int) -> None:
-        self.chain = chain
-        self.names = sorted(chain.signal_index, key=chain.signal_index.get)
+class SignalRecorder:
+    """Chain signals (all, or those named) and ground truth, one row per tick, into an array
+    allocated once for ``capacity`` ticks. ``record`` is the service run's ``on_tick`` hook."""
+
+    def __init__(
+        self,
+        svc: RuntimeService,
+        capacity: int,
+        signals: Sequence[str] | None = None,
+        truth: Sequence[str] = (),
+    ) -> None:
+        chain = svc.loop.chain
+        index = chain.signal_index
+        names = list(signals) if signals is not None else sorted(index, key=index.get)
+        unknown = [n for n in names if n not in index] + [t for t in truth if t not in TRUTH]
+        if unknown:
+            raise ValueError(f"cannot record {unknown}: no such chain signal or truth column")
+        if truth and svc.hal.truth is None:
+            raise ValueError(f"the HAL {type(svc.hal).__name__} reports no ground truth")
+        self._svc = svc
+        self._signals = chain.signals
+        self._m = len(names)
+        self._take = itemgetter(*[index[n] for n in names]) if names else None
+        self._truth = [TRUTH[t] for t in truth]
+        self.names = names + list(truth)
+        # zeros: the pages a short run never reaches are never touched, so cost no memory
         self.data = np.zeros((capacity, len(self.names)))
-        self.ticks = np.zeros(capacity, dtype=np.int64)
         self.n = 0
 
     def record(self, k: int) -> None:
-        if self.n < len(self.ticks):
-            self.ticks[self.n] = k
-            self.data[self.n] = self.chain.signals
-            self.n += 1
+        if self.n >= len(self.data):
+            return
+        row = self.data[self.n]
+        if self._take is not None:
+            row[: self._m] = self._take(self._signals)
+        if self._truth:
+            tr = self._svc.hal.truth
+            for j, get in enumerate(self._truth, self._m):
+                row[j] = get(tr)
+        self.n += 1
 
-    def result(self, ts: float, overruns: int, fault: str | None) -> SimResult:
-        t = self.ticks[: self.n] * ts
+    def result(self, ts: float, why: str, summary: dict) -> SimResult:
+        t = np.arange(self.n) * ts
         return SimResult(
             t,
-            self.data[: self.n].copy(),
+            self.data[: self.n],  # a view: the rows past n were never touched, cost nothing
             self.names,
             float(t[-1]) if self.n else 0.0,
-            overruns,
-            fault,
+            summary["overruns"],
+            summary["fault"],
+            why,
+            summary,
         )
 
 
-def run_until_path_done(loop: ControlLoop, reply, settle_s: float, max_s: float) -> SignalLog:
-    """Run ``loop`` until its path has finished plus ``settle_s`` (or a fault, or ``max_s``)."""
-    ts = loop.cfg.ts
-    log = SignalLog(loop.chain, math.ceil(max_s / ts) + 1)
-    remaining = [math.ceil(settle_s / ts)]
-
-    def tick(k: int) -> bool:
-        loop.tick(k)
-        log.record(k)
-        if k == 0 and not reply.ok:
-            raise ValueError(reply.message)
-        if loop.path.state.value == "idle" and k > 0:
-            remaining[0] -= 1
-        return remaining[0] > 0 and loop.fault is None
-
-    loop.scheduler.run(tick, math.ceil(max_s / ts))
-    return log
-
-
-def run_path(
+def simulate_path(
     cfg: ControllerConfig,
-    plant: Plant,
+    hal: Hal,
     points: Sequence[Sequence[float]],
     speeds: Sequence[float] | None = None,
+    *,
     settle_s: float = 2.0,
-    max_s: float = 3600.0,
+    max_s: float = MAX_SIM_S,
+    signals: Sequence[str] | None = None,
+    truth: Sequence[str] = (),
+    prepare: Callable[[Chain], None] | None = None,
 ) -> SimResult:
-    """Start a path at t = 0, run until it has finished plus ``settle_s``; return the log."""
-    loop = ControlLoop(cfg, _PlantIO(plant), SimulatedClock(), profile=False)
-    reply = loop.submit("path_start", points=[list(p) for p in points], speeds=speeds)
-    log = run_until_path_done(loop, reply, settle_s, max_s)
-    return log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault)
+    """Run ``points`` on ``hal`` through the service, lockstep, to the end plus ``settle_s``.
 
-
-def tracking_summary(result: SimResult, axes: Sequence[str]) -> dict[str, dict[str, float]]:
-    """Per actuator: max and RMS of x_ref - x, peak |u| (the valve command after deadband)."""
-    out = {}
-    for a in axes:
-        err = result[f"path.x_ref_{a}"] - result[f"x_{a}"]
-        out[a] = {
-            "max_abs_error": float(np.max(np.abs(err))),
-            "rms_error": float(np.sqrt(np.mean(err**2))),
-            "peak_abs_u": float(np.max(np.abs(result[f"u_{a}"]))),
-        }
-    return out
+    ``signals`` / ``truth``: the columns to record every tick (default every chain signal, no
+    truth); ``prepare(chain)`` runs before the path starts (block parameters, saved gains).
+    More points than one path may hold (MAX_POINTS) run as consecutive paths, each started in
+    the tick after the one before it has ended: a long drive of many strokes. Raises
+    ValueError when the path is refused and RuntimeError when the run faults.
+    """
+    rc = RunConfig(f"simulated {cfg.name}", cfg, "sim", "simulated", Section({}, "sim", "hal"))
+    svc = RuntimeService(rc, hal=hal, lockstep_telemetry=True)
+    svc.loop.chain.profile = False  # per-block timing is no figure of a simulation; it costs
+    rec = SignalRecorder(svc, math.ceil(max_s / cfg.ts) + 1, signals, truth)
+    if prepare is not None:
+        prepare(svc.loop.chain)
+    pts = [list(p) for p in points]
+    chunks = range(0, len(pts), MAX_POINTS)
+    why = "done"
+    svc.telemetry.start()
+    try:
+        for c in chunks:
+            last = c + MAX_POINTS >= len(pts)
+            part = slice(c, c + MAX_POINTS)
+            reply = svc.loop.submit(
+                "path_start", points=pts[part], speeds=None if speeds is None else speeds[part]
+            )
+            why = svc.run(
+                reply,
+                settle_s=settle_s if last else 0.0,
+                max_s=max_s - rec.n * cfg.ts,
+                on_tick=rec.record,
+            )
+            if why == "refused":
+                raise ValueError(reply.message)
+            if why != "done":
+                break
+    finally:
+        svc.close()
+    res = rec.result(cfg.ts, why, svc.summary())
+    if res.fault is not None:
+        raise RuntimeError(f"the simulated run faulted: {res.fault}")
+    return res

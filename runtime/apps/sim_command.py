@@ -1,8 +1,9 @@
 """`crane sim PATH_FILE --out DIR`: the whole loop in one process, lockstep, fast as the CPU.
 
 The same service as `crane run` (chain, supervisor, HAL, telemetry) with the simulated clock
-and the in-process emulator. Writes DIR/telemetry.csv (every tick) and DIR/summary.json, and
-prints a table.
+and the in-process emulator, put at rest at the path file's start pose (``start:``; without
+one, the emulator's rest pose). Writes DIR/telemetry.csv (every tick) and DIR/summary.json,
+and prints a table.
 """
 
 from __future__ import annotations
@@ -16,12 +17,11 @@ from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError, Section
 from contracts.hal import HalError
-from runtime.core.chain import load_controller
+from runtime.apps.sim import MAX_SIM_S
+from runtime.core.chain import Chain, ControllerConfig, load_controller
 from runtime.core.paths import load_path
 from runtime.service.run_config import RunConfig
 from runtime.service.runtime_service import RuntimeService, positive_seconds
-
-START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 
 
 def controller_file(name: str) -> Path:
@@ -31,7 +31,10 @@ def controller_file(name: str) -> Path:
     return CONFIG_DIR / "controllers" / f"{name}.yaml"
 
 
-MAX_SIM_S = 3600.0  # a path still running after this is reported, never passed
+def path_axes(cfg: ControllerConfig) -> tuple[str, ...]:
+    """The actuators the chain's path generator drives (what a path file may name)."""
+    nodes = [n for n in Chain(cfg, profile=False).nodes if n.type == "path_generator"]
+    return tuple(a.name for a in nodes[0].block.axes) if nodes else ()
 
 
 def _finite(text: str) -> float:
@@ -59,23 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         cfg = load_controller(controller_file(args.controller))
-        hal = Section(
-            {
-                "backend": "sim",
-                "sim": {
-                    "payload_mass": args.payload_mass,
-                    "wire_length": args.wire_length,
-                    "pose": START,
-                },
-            },
-            "crane sim",
-            "hal",
-        )
+        spec = load_path(args.path, cfg.crane, path_axes(cfg))  # before the emulator is built
+        sim = {"payload_mass": args.payload_mass, "wire_length": args.wire_length}
+        if spec.start:
+            sim["pose"] = spec.start
+        hal = Section({"backend": "sim", "sim": sim}, "crane sim", "hal")
         rc = RunConfig("crane sim", cfg, "sim", "simulated", hal, [], {})
         if not args.out.strip():
             raise ValueError("--out needs a folder name")
         svc = RuntimeService(rc, Path(args.out), lockstep_telemetry=True, overwrite=True)
-        spec = load_path(args.path, cfg.crane, svc.axes)
         svc.telemetry.start()
     except (ConfigError, HalError, ValueError) as exc:
         print(f"crane sim: {exc}", file=sys.stderr)

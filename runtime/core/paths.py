@@ -1,6 +1,7 @@
 """Path files: YAML in SI units (m, rad), one mapping of actuator positions per point.
 
     name: demo
+    start: {slew: 0.0, main: 1.30, knuckle: 1.90, telescope: 2.0}
     points:
       - {slew: 0.0, main: 1.30, knuckle: 1.90}
       - {slew: 0.5, main: 1.45, knuckle: 1.75, speed: 0.5}
@@ -8,6 +9,11 @@
 A point may leave an actuator out (it then stays where the previous point left it) and may
 carry ``speed`` in [0.05, 1] to scale that segment's velocity limits. Errors name the file, the
 point, the actuator and the limit; malformed YAML is refused with its line number.
+
+``start`` (optional) is the scenario's start pose: where a simulation (``crane sim``,
+``crane reproduce``, tests) puts the crane at rest before the path; any of the crane's
+actuators, the telescope too, within its limits. A real crane starts where it stands: the
+runtime plans from the measured position and ignores ``start``.
 
 Limits (the same for a file and for path text an operator sends over the network), so a path
 can neither stall the control tick that plans it nor run for days:
@@ -24,10 +30,11 @@ can neither stall the control tick that plans it nor run for days:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from config import ConfigError, CraneConfig, Section, decode_text, load_yaml, parse_yaml, show
+from contracts.signals import ACTUATORS
 from control_blocks.path_generator import (
     MAX_DURATION_S,
     MAX_POINTS,
@@ -44,6 +51,7 @@ class PathSpec:
     axes: tuple[str, ...]
     points: list[list[float | None]]  # None: keep the previous point's value
     speeds: list[float]
+    start: dict[str, float] = field(default_factory=dict)  # the simulation's start pose
 
     def resolve(self, start: list[float]) -> list[list[float]]:
         """Fill left-out values from the previous point (the first from ``start``)."""
@@ -66,7 +74,7 @@ def load_path(
             raise ConfigError(path, "", f"path text larger than {MAX_PATH_BYTES} bytes")
         data = parse_yaml(decode_text(raw, path) if isinstance(text, bytes) else text, path)
     root = Section(data, path)
-    root.reject_unknown(("name", "description", "points"))
+    root.reject_unknown(("name", "description", "start", "points"))
     raw_points = root.raw("points")
     if not isinstance(raw_points, list) or not raw_points:
         raise root.error("points", "expected a non-empty list of points")
@@ -79,6 +87,7 @@ def load_path(
     name = root.string("name", Path(path).stem)
     if root.has("description"):
         root.string("description")
+    start = _start_pose(root.section("start"), crane) if root.has("start") else {}
     points, speeds = [], []
     for k, raw in enumerate(raw_points):
         p = Section(raw, path, f"points[{k}]")
@@ -109,7 +118,25 @@ def load_path(
     if all(v is None for v in points[0]):
         raise ConfigError(path, "points[0]", "names no actuator")
     _check_duration(path, crane, axes, points, speeds)
-    return PathSpec(name, tuple(axes), points, speeds)
+    return PathSpec(name, tuple(axes), points, speeds, start)
+
+
+def _start_pose(sec: Section, crane: CraneConfig) -> dict[str, float]:
+    """The ``start`` mapping: known actuators of the crane, each within its limits."""
+    pose = {}
+    for key in sec.names():
+        if key not in ACTUATORS or key not in crane.actuators:
+            raise sec.error(key, f"{show(key)} is no actuator ({', '.join(ACTUATORS)})")
+        v = sec.number(key)
+        spec = crane.actuators[key]
+        if not spec.lower <= v <= spec.upper:
+            where = "below" if v < spec.lower else "above"
+            bound = spec.lower if v < spec.lower else spec.upper
+            raise sec.error(
+                key, f"{v:g} {spec.unit} is {where} the {key} limit {bound:g} {spec.unit}"
+            )
+        pose[key] = v
+    return pose
 
 
 def _check_duration(

@@ -5,12 +5,15 @@ in process), prints the seed's figure, ours, and pass or fail against the "repro
 of TARGETS.md, and writes the table (results.json) and one plot per scenario (PNG) under
 runs/reproduce/. ``--survey N`` instead runs the anti-swing controllers on N seeded random
 paths, to show how much of a swing reduction is the path's and how much the controller's.
+A scenario's path and start pose are config/paths/reproduce_*.yaml; every run goes through
+the service on the sim HAL (runtime.apps.sim.simulate_path), as `crane sim` does.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -19,15 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from config import CONFIG_DIR
+from config import CONFIG_DIR, load_crane
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import load_emulator
-from plant_emulator.sim_plant import EmulatorPlant
-from runtime.apps.sim import SimResult
+from runtime.apps.sim import SimResult, simulate_path
 from runtime.core.chain import load_controller
+from runtime.core.paths import PathSpec, load_path
 
 OUT = Path("runs/reproduce")
-START = {"slew": 0.0, "main": 1.30, "knuckle": 1.75, "telescope": 2.0}
+AXES = ("slew", "main", "knuckle")
+# what the scenarios read every tick: the tracking error and the swing, with the tip's motion
+# for the forced-swing floor (the chain's other signals and the rest of the truth are not kept)
+SIGNALS = [f"{s}{a}" for a in AXES for s in ("path.x_ref_", "x_")]
+TRUTH = ("alpha_true", "beta_true", "tip_x", "tip_y", "slew_true")
 
 
 @dataclasses.dataclass
@@ -38,12 +45,24 @@ class Row:
     passed: bool
 
 
+@functools.cache
+def scenario_path(name: str) -> PathSpec:
+    """A scenario's path file (config/paths/NAME.yaml): its points and its start pose."""
+    return load_path(CONFIG_DIR / "paths" / f"{name}.yaml", load_crane(), AXES)
+
+
+def points_of(name: str) -> list[list[float]]:
+    spec = scenario_path(name)
+    return spec.resolve([spec.start[a] for a in AXES])
+
+
+def start_of(name: str) -> dict[str, float]:
+    return dict(scenario_path(name).start)
+
+
 def knuckle_cycles(n: int) -> list[list[float]]:
-    """Paper B style: the knuckle cylinder back and forth, slew and main still."""
-    pts = []
-    for _ in range(n):
-        pts += [[0.0, 1.30, 1.95], [0.0, 1.30, 1.25]]
-    return pts
+    """Paper B style: the knuckle cylinder back and forth ``n`` times, slew and main still."""
+    return points_of("reproduce_b") * n
 
 
 def simulate(
@@ -56,36 +75,48 @@ def simulate(
     hold_s: float = 1.0,
     overrides: dict | None = None,
     prepare=None,
+    *,
+    start: str,
+    swing: bool = True,
 ):
-    """One lockstep run; ``mismatch`` scales emulator cylinder parameters (name -> factors),
-    ``overrides`` sets block parameters ({block: {param: value}}) before the run, and
-    ``prepare(chain)``, if given, runs last before the path starts (to load saved gains)."""
+    """One lockstep run through the service on the sim HAL; ``mismatch`` scales emulator
+    cylinder parameters (name -> factors), ``overrides`` sets block parameters
+    ({block: {param: value}}) before the run, ``prepare(chain)``, if given, runs last before
+    the path starts (to load saved gains); ``start`` names the scenario path file whose start
+    pose the crane rests in first; ``swing``: record the payload swing and the tip (TRUTH)."""
+    from io_drivers.sim import SimHal  # the sim backend, loaded only where it is chosen
+
     params = load_emulator()
     for cyl, factors in (mismatch or {}).items():
         c = params.cylinder(cyl)
         for attr, f in factors.items():
             setattr(c, attr, getattr(c, attr) * f)
     emu = CraneEmulator(params)
-    emu.reset(pose=START, payload_mass=payload, alpha=alpha0)
-    cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
-    plant = EmulatorPlant(emu, cfg.inputs, cfg.outputs)
+    emu.reset(pose=start_of(start), payload_mass=payload, alpha=alpha0)
+    hal = SimHal(emu)  # its first tick at rest gives the first sample, before any kick
     if impulse is not None:
         emu.payload_impulse(impulse)
-    from runtime.apps.sim import _PlantIO, run_until_path_done
-    from runtime.core.clock import SimulatedClock
-    from runtime.core.loop import ControlLoop
+    cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
+    chain_of = []
 
-    loop = ControlLoop(cfg, _PlantIO(plant), SimulatedClock(), profile=False)
-    for block, values in (overrides or {}).items():
-        for name, value in values.items():
-            setattr(loop.chain.block(block), name, value)
-    if prepare is not None:
-        prepare(loop.chain)
-    reply = loop.submit("path_start", points=points)
-    log = run_until_path_done(loop, reply, settle_s=hold_s, max_s=3600)
-    res = log.result(cfg.ts, loop.scheduler.timing.overruns, loop.fault)
-    res.truths = plant.truths
-    return res, loop.chain, params
+    def before_start(chain) -> None:
+        for block, values in (overrides or {}).items():
+            for name, value in values.items():
+                setattr(chain.block(block), name, value)
+        if prepare is not None:
+            prepare(chain)
+        chain_of.append(chain)
+
+    res = simulate_path(
+        cfg,
+        hal,
+        points,
+        settle_s=hold_s,
+        signals=SIGNALS,
+        truth=TRUTH if swing else (),
+        prepare=before_start,
+    )
+    return res, chain_of[0], params
 
 
 def rms_after(res: SimResult, axis: str, fraction: float) -> float:
@@ -96,7 +127,9 @@ def rms_after(res: SimResult, axis: str, fraction: float) -> float:
 
 
 # 50 back-and-forth strokes, about 2200 s: from zero the MIT states settle in about 1100 s
-# here (the seed: 400 s), so the last quarter is "after convergence" for both rules
+# here (the seed: 400 s), so the last quarter is "after convergence" for both rules. 100
+# points are more than one path holds (MAX_POINTS): they run as paths back to back
+# (simulate_path), which gives the figures of one 100-point path to the digits printed.
 CYCLES = 50
 AFTER = 0.25
 # the seed's effect is -23 %: a pass needs a clear reduction, not a difference in the noise
@@ -105,8 +138,8 @@ B1_MARGIN = 0.95
 
 def b1(cycles: int = CYCLES) -> Row:
     pts = knuckle_cycles(cycles)
-    fixed, _, _ = simulate("path_p_ff", pts)
-    mit, chain, _ = simulate("adaptive_mit", pts)
+    fixed, _, _ = simulate("path_p_ff", pts, start="reproduce_b", swing=False)
+    mit, chain, _ = simulate("adaptive_mit", pts, start="reproduce_b", swing=False)
     f, m = rms_after(fixed, "knuckle", AFTER), rms_after(mit, "knuckle", AFTER)
     z = chain.block("aff_knuckle").gains()
     ideal = _knuckle_model()
@@ -137,9 +170,9 @@ B2_MISMATCH = {"knuckle": {"qmax": 1.2, "area_a": 0.8}}
 
 def b2(cycles: int = CYCLES) -> Row:
     pts = knuckle_cycles(cycles)
-    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH)
-    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH)
-    ss, _, _ = simulate("adaptive_sign_sign", pts, B2_MISMATCH)
+    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH, start="reproduce_b", swing=False)
+    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH, start="reproduce_b", swing=False)
+    ss, _, _ = simulate("adaptive_sign_sign", pts, B2_MISMATCH, start="reproduce_b", swing=False)
     f, m, s = (rms_after(r, "knuckle", AFTER) for r in (fixed, mit, ss))
     z = chain.block("aff_knuckle").gains()
     model = _knuckle_model()
@@ -162,7 +195,7 @@ def b2(cycles: int = CYCLES) -> Row:
 
 
 def swing_angles(res) -> tuple[np.ndarray, np.ndarray]:
-    return np.array([t.alpha for t in res.truths]), np.array([t.beta for t in res.truths])
+    return res["alpha_true"], res["beta_true"]
 
 
 def swing_rms(res) -> tuple[float, float]:
@@ -179,10 +212,11 @@ def forced_swing_floor(
     damping can at best reach on the run's tip motion: the floor under the "-80 %" rows.
     The pendulum swings in the world frame and is read in the slew frame, as the truths are
     (alpha radial, beta tangential), so a slewing tip's centripetal pull shows in alpha.
+    ``res`` gives the columns tip_x, tip_y and slew_true by name (a SimResult).
     """
-    tip = np.array([t.tip for t in res.truths])
-    slew = np.array([t.actuators["slew"] for t in res.truths])
-    acc = np.gradient(np.gradient(tip[:, :2], ts, axis=0), ts, axis=0)
+    tip = np.column_stack([res["tip_x"], res["tip_y"]])
+    slew = res["slew_true"]
+    acc = np.gradient(np.gradient(tip, ts, axis=0), ts, axis=0)
     wn = math.sqrt(9.81 / wire_length)
     theta, rate = np.zeros(2), np.zeros(2)
     world = np.empty((len(acc), 2))
@@ -231,19 +265,15 @@ def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> floa
     return float(min(max(zeta, 0.0), 0.99))
 
 
-# The anti-swing paths keep the knuckle cylinder at or below 1.80 m: near 1.95 m the knuckle
-# boom stretches out in line with the main boom (a singularity of the Jacobian), where radial
-# tip motion needs unbounded cylinder rates and the anti-swing loses its authority.
-PATH_2D = [[0.0, 1.55, 1.50], [0.0, 1.35, 1.80], [0.0, 1.55, 1.50], [0.0, 1.30, 1.75]]
-# Like the seed's Paper E Fig. 14 (a 200 s path of long constant-velocity segments): the slew
-# and the booms move in turn, about 105 s here.
-PATH_3D = [
-    [1.5, 1.30, 1.75],
-    [1.5, 1.60, 1.55],
-    [-1.0, 1.60, 1.55],
-    [-1.0, 1.35, 1.80],
-    [0.0, 1.30, 1.75],
-]
+# the scenario paths and their start poses: config/paths/reproduce_*.yaml
+def path_2d() -> list[list[float]]:
+    return points_of("reproduce_c1")
+
+
+def path_3d() -> list[list[float]]:
+    return points_of("reproduce_c2")
+
+
 ZETA_DESIGN = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
 # the band of the slew drive's oscillation (2.4 Hz here), well above the 0.35 Hz swing
 BETA_BAND_HZ = (1.0, 5.0)
@@ -290,12 +320,12 @@ def _plot_errors(name: str, title: str, runs: dict[str, SimResult]) -> str:
 def c1() -> Row:
     """2D anti-swing (Paper C): swing reduction on a main + knuckle path, the closed-loop
     damping of a kicked payload against Eq. 3.47, and what a too-high ka does."""
-    none, _, _ = simulate("no_anti_swing", PATH_2D, payload=62.5)
-    anti, _, _ = simulate("anti_swing_2d", PATH_2D, payload=62.5)
+    none, _, _ = simulate("no_anti_swing", path_2d(), payload=62.5, start="reproduce_c1")
+    anti, _, _ = simulate("anti_swing_2d", path_2d(), payload=62.5, start="reproduce_c1")
     a0, _ = swing_rms(none)
     a1, _ = swing_rms(anti)
     floor, _ = forced_swing_floor(none, ZETA_DESIGN, 2.0)
-    hold = [[0.0, 1.30, 1.75]]
+    hold = [[start_of("reproduce_c1")[a] for a in AXES]]  # the kicked payload, crane held
     zeta, late = {}, {}
     for ka in (5.0, 30.0, 60.0):
         res, _, _ = simulate(
@@ -305,6 +335,7 @@ def c1() -> Row:
             impulse=(6.0, 0.0, 0.0),
             hold_s=20.0,
             overrides={"swing": {"ka": ka}},
+            start="reproduce_c1",
         )
         alpha = swing_angles(res)[0]
         k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
@@ -335,7 +366,7 @@ def c1() -> Row:
 def c2() -> Row:
     """3D anti-swing with slew pressure feedback (Paper E) on a 3-actuator path."""
     names = ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
-    runs = {n: simulate(n, PATH_3D, payload=62.5)[0] for n in names}
+    runs = {n: simulate(n, path_3d(), payload=62.5, start="reproduce_c2")[0] for n in names}
     sw = {n: swing_rms(r) for n, r in runs.items()}
     (a0, b0), (a1, b1_), (a2, b2_) = (sw[n] for n in names)
     fa, fb = forced_swing_floor(runs["no_anti_swing"], ZETA_DESIGN, 2.0)
@@ -390,7 +421,8 @@ def random_path(rng: np.random.Generator, planar: bool) -> list[list[float]]:
             round(float(rng.uniform(*SURVEY_RANGES[a])), 3) for a in ("main", "knuckle")
         )
         pts.append([slew, main, knuckle])
-    return [*pts, [START["slew"], START["main"], START["knuckle"]]]
+    home = start_of("reproduce_c1" if planar else "reproduce_c2")
+    return [*pts, [home[a] for a in AXES]]
 
 
 def survey(n: int, seed: int) -> list[dict]:
@@ -402,8 +434,9 @@ def survey(n: int, seed: int) -> list[dict]:
     for planar, controller in ((True, "anti_swing_2d"), (False, "anti_swing_3d_pf")):
         for _ in range(n):
             pts = random_path(rng, planar)
-            none = simulate("no_anti_swing", pts, payload=62.5)[0]
-            ours = simulate(controller, pts, payload=62.5)[0]
+            home = "reproduce_c1" if planar else "reproduce_c2"  # the start the path returns to
+            none = simulate("no_anti_swing", pts, payload=62.5, start=home)[0]
+            ours = simulate(controller, pts, payload=62.5, start=home)[0]
             floor = forced_swing_floor(none, ZETA_DESIGN, 2.0)
             rms0, rms1 = swing_rms(none), swing_rms(ours)
             row = {"controller": controller, "points": pts, "duration_s": round(none.t[-1], 1)}

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError
-from contracts.hal import HalContext, HalError
+from contracts.hal import Hal, HalContext, HalError
 from io_drivers.factory import make_hal
 from runtime.core.clock import MonotonicClock, SimulatedClock
 from runtime.core.hal_io import HalIO
@@ -92,13 +92,15 @@ class RuntimeService:
         lockstep_telemetry: bool = False,
         paths_dir: Path | None = None,
         overwrite: bool = False,
+        hal: Hal | None = None,
     ) -> None:
         """``overwrite``: replace a telemetry.csv in ``out_dir`` (simulations, which reproduce
-        bit for bit); otherwise an existing recording is never opened."""
+        bit for bit); otherwise an existing recording is never opened. ``hal``: one already
+        built (a scenario's configured emulator, a test double) instead of ``rc.hal``'s."""
         self.rc = rc
         self.cfg = cfg = rc.controller
         ctx = HalContext(rc.crane_id, cfg.ts, rc.zenoh_extra or None, cfg.crane)
-        self.hal = make_hal(rc.hal, ctx)
+        self.hal = hal if hal is not None else make_hal(rc.hal, ctx)
         clock = SimulatedClock() if rc.clock == "simulated" else MonotonicClock()
         self.io = HalIO(self.hal, cfg.inputs, cfg.outputs)
         self.loop = ControlLoop(cfg, self.io, clock)
