@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from config.bus import zenoh_config
+from contracts.signals import ACTUATORS
 from plant_emulator.model import CraneEmulator
 from plant_emulator.node import FAULT_KINDS, EmulatorNode, sample_to_json, truth_to_json
 
@@ -206,7 +207,7 @@ def test_node_serves_after_the_hostile_queries(node):
     session, proc = node
     for kind in ("sensor_clear", "supply_restore"):
         assert request(session, "fault", {"kind": kind})[0]
-    for a in ("slew", "main", "knuckle", "telescope"):
+    for a in ACTUATORS:
         assert request(session, "fault", {"kind": "valve_free", "actuator": a})[0]
     ok, reply = request(session, "step", {})
     assert ok and all(reply["sensors"]["valid"].values())
