@@ -262,10 +262,10 @@ def test_unknown_chain_input_is_refused_at_load(tmp_path):
 
 
 def test_signal_map_lives_in_contracts_and_both_sides_use_it():
-    import plant_emulator.sim_plant
+    import plant_emulator.ideal_actuators
     import runtime.core.hal_io
 
-    assert plant_emulator.sim_plant.SIGNAL_CHANNELS is SIGNAL_CHANNELS
+    assert plant_emulator.ideal_actuators.SIGNAL_CHANNELS is SIGNAL_CHANNELS
     assert runtime.core.hal_io.SIGNAL_CHANNELS is SIGNAL_CHANNELS
     tree = ast.parse(Path(contracts.signals.__file__).read_text())
     imported = {

@@ -167,7 +167,7 @@ def test_crane_run_works_without_the_tool_packages_and_tools_say_what_to_install
     )
     r = subprocess.run([sys.executable, "-c", run], capture_output=True, text=True, cwd=ROOT)
     # no sensors answer on this bus, so the loop faults (exit 1) - but it ran, without them
-    assert "sensor" in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
+    assert '"duration_s": 0.3' in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
     (tmp_path / "telemetry.csv").write_text("tick,t\n0,0\n")
     plot = BLOCK_HEAVY + (
         f"from runtime.cli import main\nsys.exit(main(['plot', {str(tmp_path)!r}]))"

@@ -72,6 +72,11 @@ class Telemetry:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    @property
+    def enabled(self) -> bool:
+        """False with neither a file nor a publisher: then rows are not even made."""
+        return self._path is not None or self._publish is not None
+
     def start(self) -> Telemetry:
         """Open the file (a new one: an existing run is never overwritten) and start writing.
 
@@ -81,8 +86,9 @@ class Telemetry:
             self._path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = self._open(self._path)
             self._write((",".join(self.columns) + "\n").encode())
-        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
-        self._thread.start()
+        if self.enabled:  # nothing to write or publish: no writer thread either
+            self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
+            self._thread.start()
         return self
 
     def problem(self) -> str | None:

@@ -157,7 +157,12 @@ class RuntimeService:
         s = loop.chain.signals
         sent = loop.sent
         self.stats.add(s, sent)
-        row = self.telemetry.row()
+        if self._truth:
+            tr = self.hal.truth
+            self._swing[0] += tr.alpha * tr.alpha
+            self._swing[1] += tr.beta * tr.beta
+            self._swing[2] += 1
+        row = self.telemetry.row() if self.telemetry.enabled else None
         if row is not None:
             timing = loop.scheduler.timing
             row[0] = k
@@ -175,11 +180,7 @@ class RuntimeService:
                 row[j] = r.values[ch] if r is not None else math.nan
                 j += 1
             if self._truth:
-                tr = self.hal.truth
                 row[j : j + 6] = (tr.alpha, tr.beta, *tr.tip, tr.energy_drawn)
-                self._swing[0] += tr.alpha * tr.alpha
-                self._swing[1] += tr.beta * tr.beta
-                self._swing[2] += 1
             self.telemetry.commit()
 
     def _publish(self, row) -> None:
@@ -239,6 +240,16 @@ class RuntimeService:
         max_ticks = math.ceil(max_s / self.cfg.ts) if max_s is not None else None
         loop.scheduler.run(tick, max_ticks)
         return why[0]
+
+    def wait_for_inputs(self, timeout_s: float = 10.0) -> str | None:
+        """Before the first tick: wait until every chain input reads usable (a bus's devices
+        boot and send their first frames); None when they do, else the problem that stayed."""
+        deadline = time.monotonic() + timeout_s
+        while (why := self.io.check()) is not None and time.monotonic() < deadline:
+            if self.hal.faults:  # a fault, not a device still booting: no point in waiting
+                break
+            time.sleep(self.cfg.ts)
+        return why
 
     def start_path(self, spec):
         """Submit a path, its left-out values filled from where the crane is now."""
@@ -473,6 +484,9 @@ def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
         print(f"crane run: {exc}", file=sys.stderr)
         svc.close()
         return 1
+    waiting = svc.wait_for_inputs()
+    if waiting is not None:  # the loop will hold the safe state and say so
+        print(f"crane run: inputs not ready after 10 s: {waiting}", file=sys.stderr)
     reply = svc.start_path(spec) if spec is not None else None
     stop = [False]
 
