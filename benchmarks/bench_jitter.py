@@ -17,14 +17,15 @@ from config import CONFIG_DIR
 from plant_emulator.ideal_actuators import IdealActuators, ideal_axes_from_crane
 from runtime.core.chain import load_controller
 from runtime.core.clock import MonotonicClock
-from runtime.core.loop import ControlLoop
+from runtime.core.loop import ControlLoop, GivenInputs
 
 AXES = ("slew", "main", "knuckle")
 START = [0.0, 1.30, 1.90]
 
 
-class IO:
+class IO(GivenInputs):
     def __init__(self, plant):
+        super().__init__()
         self.plant = plant
 
     def read_inputs(self):

@@ -14,6 +14,7 @@ from typing import Any
 
 import yaml
 
+from contracts.signals import ACTUATORS
 from control_blocks.kinematics import CraneGeometry, Linkage
 from control_blocks.path_generator import AxisLimits
 
@@ -318,7 +319,7 @@ class CraneConfig:
         return [self.actuators[n].axis_limits() for n in names]
 
 
-ACTUATOR_NAMES = ("slew", "main", "knuckle", "telescope")
+ACTUATOR_NAMES = ACTUATORS
 _ACTUATOR_KEYS = (
     "unit",
     "min",

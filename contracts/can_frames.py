@@ -17,6 +17,7 @@ import cantools
 from crccheck.crc import Crc8SaeJ1850
 
 from contracts.hal import HalError
+from contracts.signals import VALVES
 
 DEFAULT_DBC = Path(__file__).resolve().parent / "crane.dbc"
 
@@ -108,7 +109,7 @@ class Counters:
 
 
 SECTIONS = ("Slew", "Main", "Knuckle", "Telescope", "Winch")  # DBC names of the valve sections
-VALVE_NAMES = ("slew", "main", "knuckle", "telescope", "winch")
+VALVE_NAMES = VALVES  # section i of the DBC drives valve VALVE_NAMES[i]
 BAR = 1e5
 
 # HAL channel -> (message, signal, factor from the DBC unit to SI)

@@ -7,7 +7,8 @@ malformed message fails in one place with an error that names the field. The *ph
 plausibility of a sensor value (is this stroke possible on this crane?) is not a wire
 question; the HAL checks it (contracts/hal.py ``plausible_ranges``).
 
-This module imports nothing else of ours: both sides depend on it, not on each other.
+This module imports nothing of ours outside contracts: both sides depend on it, not on each
+other.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import msgspec
 from msgspec import Meta, Struct
 
 # ---- names: the emulator's sensor channels and valve sections ----
-ACTUATORS = ("slew", "main", "knuckle", "telescope")
-VALVES = (*ACTUATORS, "winch")  # the order of every command list on the wire
+from contracts.signals import ACTUATORS  # VALVES: the order of every command list
+
 STROKES = ("main_stroke", "knuckle_stroke", "telescope_stroke")
 PRESSURES = tuple(f"p_{a}_{s}" for a in ACTUATORS for s in "ab")
 SPOOLS = tuple(f"spool_{a}" for a in ACTUATORS)

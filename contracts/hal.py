@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, Protocol
 
-from contracts.emulator import ACTUATORS, CHANNELS, PRESSURES, SPOOLS, STROKES, VALVES
+from contracts.emulator import CHANNELS, PRESSURES, SPOOLS, STROKES
+from contracts.signals import ACTUATORS, VALVES
 
 __all__ = [
     "VALVES",

@@ -10,9 +10,9 @@ import math
 from collections.abc import Mapping
 
 from config import Section
-from contracts.emulator import CHANNELS, VALVES
+from contracts.emulator import CHANNELS
 from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
-from contracts.signals import check_pose
+from contracts.signals import VALVES, check_pose
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import DEFAULT_EMULATOR, load_emulator
 from plant_emulator.sensors import SensorSample

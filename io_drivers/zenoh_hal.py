@@ -25,7 +25,6 @@ from config import Section
 from config.bus import endpoints, for_opener, key, zenoh_config
 from contracts.emulator import (
     CHANNELS,
-    VALVES,
     SensorMessage,
     StepReply,
     StepRequest,
@@ -42,6 +41,7 @@ from contracts.hal import (
     Reading,
     plausible_ranges,
 )
+from contracts.signals import VALVES
 
 _astuple = msgspec.structs.astuple
 # The emulator runs at most 10 ticks behind to catch up after a stall; a sequence number may
@@ -70,7 +70,6 @@ class ZenohHal:
             from config import load_crane
 
             ranges = plausible_ranges(load_crane())
-        self._zenoh = zenoh
         self.channels = CHANNELS
         self.faults = Faults()
         self.truth = None  # the plant is in another process

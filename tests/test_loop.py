@@ -10,7 +10,7 @@ from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
 from runtime.core.clock import SimulatedClock
 from runtime.core.hal_io import HalIO
-from runtime.core.loop import ControlLoop
+from runtime.core.loop import ControlLoop, GivenInputs
 from runtime.core.paths import load_path
 from runtime.core.recorder import TickRecorder
 from runtime.core.replay import outputs_identical, replay
@@ -169,17 +169,6 @@ def _run_with_plan(loop, plan, ticks, first=0):
         loop.tick(k)
 
 
-class _Inputs:
-    def __init__(self):
-        self.current = []
-
-    def read_inputs(self):
-        return self.current
-
-    def write_outputs(self, outputs):
-        pass
-
-
 def test_replay_of_a_recording_started_mid_run_restores_its_snapshot(cfg):
     """A recorder attached while a path runs (after a parameter change) replays bit for bit
     from the chain snapshot taken when it was attached; a fresh chain would not."""
@@ -208,7 +197,7 @@ def test_replay_of_a_recording_started_mid_run_restores_its_snapshot(cfg):
     assert again.count == rec.count == 1500
     assert outputs_identical(rec, again)
     # the same inputs through a fresh loop (the old replay) miss the path and the gain change
-    io = _Inputs()
+    io = GivenInputs()
     fresh = ControlLoop(cfg, io, SimulatedClock(), recorder=TickRecorder(3, 3))
     for k, row in zip(*rec.rows()[:2], strict=True):
         io.current = row.tolist()

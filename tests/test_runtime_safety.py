@@ -266,3 +266,17 @@ def test_crane_run_under_sched_fifo_exits_cleanly_every_time(tmp_path):
         codes.append(r.returncode)
         assert "FATAL" not in r.stderr, r.stderr
     assert codes == [0] * 10
+
+
+def test_a_failure_while_recording_a_tick_latches_the_safe_state_not_a_crash(tmp_path):
+    svc = sim_service(tmp_path)
+    svc.telemetry.start()
+    start_demo(svc)
+    for k in range(50):
+        svc.tick(k)
+    svc.stats.add = lambda s, sent: 1 / 0  # something in the tick's record breaks
+    svc.tick(50)
+    assert svc.loop.state is State.FAULT and "ZeroDivisionError" in svc.loop.fault
+    svc.tick(51)
+    assert all(u == 0.0 for u in svc.loop.sent)
+    svc.close()

@@ -33,11 +33,47 @@ FAULT_HISTORY = 64  # faults kept for the summary; later ones are counted
 
 
 class LoopIO(Protocol):
-    """What the loop needs from the HAL side: chain inputs in, chain outputs (valves) out."""
+    """What the loop needs from the HAL side (``HalIO`` in the service): chain inputs in,
+    chain outputs (valves) out, the safe state, a reset, and a side-effect-free ``check`` of
+    what would fault the loop now. ``on_fault`` is set by the loop: the IO calls it, within
+    ``read_inputs``, with the reason when an input or the HAL fails."""
+
+    on_fault: Callable[[str], None] | None
 
     def read_inputs(self) -> Sequence[float]: ...
 
     def write_outputs(self, outputs: Sequence[float]) -> None: ...
+
+    def safe_state(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+    def check(self) -> str | None: ...
+
+
+class GivenInputs:
+    """A LoopIO without hardware (replay, tests, benchmarks): inputs are set from outside in
+    ``current``, outputs go nowhere, nothing can fail."""
+
+    on_fault: Callable[[str], None] | None = None
+
+    def __init__(self) -> None:
+        self.current: Sequence[float] = ()
+
+    def read_inputs(self) -> Sequence[float]:
+        return self.current
+
+    def write_outputs(self, outputs: Sequence[float]) -> None:
+        pass
+
+    def safe_state(self) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def check(self) -> str | None:
+        return None
 
 
 @dataclass(eq=False)  # compared by identity: the slot removes exactly this one
@@ -88,8 +124,7 @@ class ControlLoop:
         self._estop_request = False
         self.path_name = ""
         self.k = 0
-        if hasattr(io, "on_fault"):
-            io.on_fault = self.safe_state
+        io.on_fault = self.safe_state
         self._neutral = [0.0] * len(cfg.outputs)
         self.sent: Sequence[float] = self._neutral
 
@@ -141,12 +176,8 @@ class ControlLoop:
         self._neutralise()
 
     def _neutralise(self) -> None:
-        hal_safe = getattr(self.io, "safe_state", None)
         try:
-            if hal_safe is not None:
-                hal_safe()  # the HAL puts every valve to neutral now (and disables it)
-            else:
-                self.io.write_outputs(self._neutral)
+            self.io.safe_state()  # the HAL puts every valve to neutral now (and disables it)
         except Exception as exc:  # the HAL itself failed: the valves' watchdogs take over
             if self.fault is None:
                 self.fault = f"HAL safe state failed: {exc}"

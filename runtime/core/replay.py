@@ -9,25 +9,12 @@ whose ring overwrote its first ticks, replays from there on.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from runtime.core.chain import ControllerConfig
 from runtime.core.clock import SimulatedClock
-from runtime.core.loop import Command, ControlLoop
+from runtime.core.loop import Command, ControlLoop, GivenInputs
 from runtime.core.recorder import CommandRecord, TickRecorder
-
-
-class _ReplayIO:
-    def __init__(self) -> None:
-        self.current: Sequence[float] = ()
-
-    def read_inputs(self) -> Sequence[float]:
-        return self.current
-
-    def write_outputs(self, outputs: Sequence[float]) -> None:
-        pass
 
 
 def replay(cfg: ControllerConfig, recording: TickRecorder) -> TickRecorder:
@@ -36,7 +23,7 @@ def replay(cfg: ControllerConfig, recording: TickRecorder) -> TickRecorder:
     start, snap = recording.replay_start()
     ticks, inputs, _ = recording.rows()
     ticks, inputs = ticks[start:], inputs[start:]
-    io = _ReplayIO()
+    io = GivenInputs()
     loop = ControlLoop(cfg, io, SimulatedClock(), profile=False)
     loop.chain.restore(snap)
     out = TickRecorder(

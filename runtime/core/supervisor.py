@@ -74,9 +74,7 @@ def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
     if kind == "reset":
         if state is State.IDLE:
             return True, "nothing to reset", {}
-        io_reset = getattr(loop.io, "reset", None)
-        if io_reset is not None:
-            io_reset()
+        loop.io.reset()
         why = _persisting_cause(loop)
         if why is not None:  # a reset that cannot clear the cause changes nothing
             loop.safe_state(why)
@@ -120,6 +118,5 @@ def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
 
 def _persisting_cause(loop) -> str | None:
     """What would fault the loop again at once: a HAL or sensor problem, or a monitor's."""
-    check = getattr(loop.io, "check", None)
-    why = check() if check is not None else None
+    why = loop.io.check()
     return why if why is not None else loop.problem()

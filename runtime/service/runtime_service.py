@@ -152,8 +152,14 @@ class RuntimeService:
 
     # ---- the tick ----
     def tick(self, k: int) -> None:
+        self.loop.tick(k)  # guarded itself: nothing in it ends the loop
+        try:
+            self._record(k)
+        except Exception as exc:  # the record of a tick must not end the loop either
+            self.loop.safe_state(f"recording tick {k}: {type(exc).__name__}: {exc}"[:300])
+
+    def _record(self, k: int) -> None:
         loop = self.loop
-        loop.tick(k)
         s = loop.chain.signals
         sent = loop.sent
         self.stats.add(s, sent)
