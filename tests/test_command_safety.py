@@ -243,3 +243,24 @@ def test_a_command_the_loop_never_took_is_reported_as_not_done_and_never_applies
         assert lv.svc.loop.state is State.IDLE  # it never took effect later either
     finally:
         lv.close()
+
+
+def test_a_path_name_resolves_only_inside_the_paths_folder(tmp_path):
+    """A symlink in the paths folder that leads out of it is not followed."""
+    from config import CONFIG_DIR
+
+    folder, outside = tmp_path / "paths", tmp_path / "elsewhere.yaml"
+    folder.mkdir()
+    outside.write_text("points:\n  - {main: 1.40}\n")
+    (folder / "inside.yaml").write_text("points:\n  - {main: 1.40}\n")
+    (folder / "escape.yaml").symlink_to(outside)
+    lv = Live(CONFIG_DIR / "controllers" / "path_p_ff.yaml", tmp_path / "run", paths_dir=folder)
+    try:
+        ok, body = lv.query("path_start", json.dumps({"name": "escape"}))
+        assert ok is False and "unknown path 'escape'" in body["error"]
+        assert "points" not in body["error"]  # nothing of the file's content comes back
+        assert lv.query("paths")[1]["paths"] == ["inside"]
+        ok, body = lv.query("path_start", json.dumps({"name": "inside"}))
+        assert ok, body
+    finally:
+        lv.close()

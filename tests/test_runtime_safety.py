@@ -280,3 +280,15 @@ def test_a_failure_while_recording_a_tick_latches_the_safe_state_not_a_crash(tmp
     svc.tick(51)
     assert all(u == 0.0 for u in svc.loop.sent)
     svc.close()
+
+
+def test_a_path_generator_of_any_name_runs_in_crane_sim(tmp_path):
+    """It raised a KeyError when the path generator was not named `path`."""
+    text = CONTROLLER.read_text().replace("name: path\n", "name: traj\n")
+    text = text.replace("path.x_ref_", "traj.x_ref_").replace("path.v_ref_", "traj.v_ref_")
+    ctrl = tmp_path / "traj.yaml"
+    ctrl.write_text(text)
+    r = crane("sim", str(DEMO), "--out", str(tmp_path / "o"), "--controller", str(ctrl))
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["actuators"]["main"]["max_abs_error"] < 0.01

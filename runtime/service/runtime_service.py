@@ -273,7 +273,11 @@ class RuntimeService:
         return [vals[self.cfg.inputs.index(f"x_{a}")] for a in self.axes]
 
     def path_names(self) -> list[str]:
-        return sorted(p.stem for p in self.paths_dir.glob("*.yaml"))
+        """The paths an operator may start by name: files that lie in the paths folder."""
+        folder = self.paths_dir.resolve()
+        return sorted(
+            p.stem for p in folder.glob("*.yaml") if p.resolve().parent == folder and p.is_file()
+        )
 
     def _telemetry_status(self) -> dict:
         t = self.telemetry
