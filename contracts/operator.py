@@ -16,10 +16,10 @@ from typing import Annotated
 
 import msgspec
 
-# Path text an operator may send: a path file's bytes. Large enough for any real path file
-# (the point count is capped again by the path loader), small enough to parse outside the
-# loop in milliseconds.
-MAX_PATH_TEXT_BYTES = 256 * 1024
+# Path text an operator may send: a path file's bytes. A 64-point path (the loader's cap)
+# fits in under 4 KiB; parsing is pure Python holding the interpreter lock, which the loop
+# thread then waits for, so the text is kept small (16 KiB parse in tens of milliseconds).
+MAX_PATH_TEXT_BYTES = 16 * 1024
 MAX_PAYLOAD_BYTES = MAX_PATH_TEXT_BYTES + 4096
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"  # a path or block name: no '/', no '..'
 

@@ -8,9 +8,11 @@ whole; a channel value outside its physical range (``plausible_ranges``) is reje
 channel. Each is counted per channel (``health()``), never raised, and a rejected value never
 replaces the last good one, which then ages: a channel with no accepted value for
 ``stale_periods`` ticks reads as MISSING. Commands go out every tick on
-crane/<id>/emulator/valves with a sequence number, congestion control BLOCK. In lockstep mode
-``write()`` asks the node for one step instead and waits for its reply: deterministic, and as
-fast as both processes allow; a channel the last step did not refresh reads as MISSING.
+crane/<id>/emulator/valves with a sequence number, congestion control DROP: a congested link
+must never block the control loop, and a lost command is covered by the next tick's and by the
+node's command timeout. In lockstep mode ``write()`` asks the node for one step instead and
+waits for its reply: deterministic, and as fast as both processes allow; a channel the last
+step did not refresh reads as MISSING.
 """
 
 from __future__ import annotations
@@ -108,7 +110,7 @@ class ZenohHal:
             f"{self._base}/sensors", zenoh.handlers.RingChannel(1)
         )
         self._pub = self.session.declare_publisher(
-            f"{self._base}/valves", congestion_control=zenoh.CongestionControl.BLOCK, express=True
+            f"{self._base}/valves", congestion_control=zenoh.CongestionControl.DROP, express=True
         )
         if lockstep:
             self._step([0.0] * len(VALVES))

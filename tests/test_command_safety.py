@@ -131,10 +131,24 @@ def test_an_estop_with_any_payload_stops(live):
 
 
 def test_a_path_over_the_point_cap_is_refused_and_changes_nothing(live):
+    points = "".join("  - {main: 1.40}\n  - {main: 1.35}\n" for _ in range(33))  # 66 points
+    ok, body = live.query("path_start", json.dumps({"yaml": "points:\n" + points}))
+    assert ok is False and "at most 64" in body["error"]
+    assert live.query("status")[1]["state"] == "IDLE"
+
+
+def test_a_request_over_the_size_cap_is_refused_before_it_is_parsed(live):
     points = "".join("  - {main: 1.40}\n  - {main: 1.35}\n" for _ in range(50_000))
     ok, body = live.query("path_start", json.dumps({"yaml": "points:\n" + points}))
     assert ok is False and "exceeds" in body["error"]
     assert live.query("status")[1]["state"] == "IDLE"
+
+
+def test_a_wildcard_query_is_not_an_estop(live):
+    replies = list(live.client.get("crane/hmf1/**", payload=b"{}", timeout=5.0))
+    assert replies  # answered (status among them), but nothing stopped
+    live.wait_ticks(3)
+    assert live.svc.loop.state is State.IDLE
 
 
 def test_set_param_is_validated_off_the_loop_and_applied(live):

@@ -298,7 +298,7 @@ def test_non_utf8_file_is_refused_naming_file_and_line(tmp_path, crane, kind):
 
 @pytest.mark.parametrize("kind", ["crane", "controller", "run", "path", "text"])
 def test_deep_nesting_is_refused(tmp_path, crane, kind):
-    doc = "points: " + "[" * 20000 + "]" * 20000 + "\n"
+    doc = "points: " + "[" * 5000 + "]" * 5000 + "\n"  # under the 16 KiB path cap
     if kind == "text":
         text = refused(load_path, "<net>", crane, AXES, text=doc)
     else:

@@ -277,3 +277,16 @@ def test_reset_while_moving_is_refused(cfg):
     r = loop.submit("reset")
     loop.tick(102)
     assert not r.ok and "not valid in STOPPING" in r.message
+
+
+def test_a_reset_waiting_in_the_slot_cannot_undo_an_estop_of_the_same_tick(cfg):
+    loop, io = make_loop(cfg)
+    loop.run(max_ticks=3)
+    loop.safe_state("test: a latched fault")
+    reset = loop.submit("reset")
+    stop = loop.submit("estop")
+    loop.tick(3)
+    assert stop.ok and not reset.ok and "superseded by an e-stop" in reset.message
+    assert loop.state.value == "ESTOP"
+    loop.tick(4)
+    assert loop.state.value == "ESTOP" and all(u == 0.0 for u in io.written[-1])

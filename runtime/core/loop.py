@@ -23,7 +23,6 @@ from control_blocks.path_generator import TrapezoidalPathGenerator
 from runtime.core.chain import Chain, ControllerConfig
 from runtime.core.clock import Clock
 from runtime.core.recorder import TickRecorder
-from runtime.core.rt import RtStep, apply_rt, format_report, restore_gc
 from runtime.core.scheduler import FixedPeriodScheduler
 from runtime.core.slot import LatestValueSlot, Reply
 from runtime.core.supervisor import State, apply_command, state_of
@@ -117,6 +116,7 @@ class ControlLoop:
         self.path_node = nodes[0] if nodes else None
         self.path: TrapezoidalPathGenerator | None = nodes[0].block if nodes else None
         self.fault: str | None = None
+        self._executed = 0
         self.fault_history: list[dict] = []
         self.faults_total = 0
         self.monitors: list[Callable[[], str | None]] = []
@@ -162,8 +162,14 @@ class ControlLoop:
         self._neutralise()
 
     # ---- safety ----
-    def safe_state(self, reason: str) -> None:
-        """Latch the fault: valves neutral from now on, the path forgotten."""
+    def safe_state(self, reason: str, force: bool = False) -> None:
+        """Latch the fault: valves neutral from now on, the path forgotten.
+
+        Called every tick while a problem persists; once latched, the tick's neutral write
+        keeps the valves there, so the HAL's own safe state is sent again only when ``force``
+        (after a HAL reset that did not clear the cause)."""
+        if self.fault is not None and not force:
+            return
         if self.fault is None:
             self.fault = reason
             self.faults_total += 1
@@ -193,20 +199,25 @@ class ControlLoop:
             self._answer_estops()
 
     def _tick(self, k: int) -> None:
-        inputs = self.io.read_inputs()
-        if self._estop_request:
+        estop_now = self._estop_request  # first: before the HAL read, which may be slow
+        if estop_now:
             self._estop_request = False
             self.estop()
             if self.recorder is not None:
                 self.recorder.command(k, "estop", {}, True)
             self._answer_estops()
-        if k % MONITOR_EVERY == 0 and self.monitors:
+        inputs = self.io.read_inputs()
+        self._executed += 1  # executed ticks: k jumps when the scheduler skips periods
+        if self._executed % MONITOR_EVERY == 0 and self.monitors:
             why = self.problem()
             if why is not None:
                 self.safe_state(why)
         cmd = self.slot.take()
         if cmd is not None:
-            self._apply(cmd, inputs)
+            if estop_now:  # nothing waiting in the slot (a reset) may undo this tick's e-stop
+                cmd.reply.set(False, "refused: superseded by an e-stop in the same tick")
+            else:
+                self._apply(cmd, inputs)
         outputs = self.chain.step(inputs)
         if self.fault is not None or self.estopped:
             outputs = self._neutral
@@ -224,19 +235,6 @@ class ControlLoop:
 
     def run(self, max_ticks: int | None = None) -> None:
         self.scheduler.run(self.tick, max_ticks)
-
-    def run_realtime(self, max_ticks: int | None = None, report=print) -> list[RtStep]:
-        """Apply the config's RT settings (reported once through ``report``), then run.
-
-        Without permission for a step the loop runs without it; the report says so.
-        """
-        steps = apply_rt(self.cfg.rt)
-        report("RT set-up: " + format_report(steps))
-        try:
-            self.run(max_ticks)
-        finally:
-            restore_gc()
-        return steps
 
     def _apply(self, cmd: Command, inputs: Sequence[float]) -> None:
         try:

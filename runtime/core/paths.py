@@ -18,7 +18,7 @@ runtime plans from the measured position and ignores ``start``.
 Limits (the same for a file and for path text an operator sends over the network), so a path
 can neither stall the control tick that plans it nor run for days:
 
-- ``MAX_PATH_BYTES`` (256 KiB) of YAML text;
+- ``MAX_PATH_BYTES`` (16 KiB, ``contracts.operator``) of YAML text;
 - ``MAX_POINTS`` points (64): planning happens inside one 10 ms tick, see
   ``control_blocks.path_generator`` for the measured cost, or run ``python -m runtime.core.paths``;
 - ``speed`` at least ``MIN_SPEED`` (0.05), the reason is given there too;
@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from config import ConfigError, CraneConfig, Section, decode_text, load_yaml, parse_yaml, show
+from contracts.operator import MAX_PATH_TEXT_BYTES
 from contracts.signals import ACTUATORS
 from control_blocks.path_generator import (
     MAX_DURATION_S,
@@ -42,7 +43,7 @@ from control_blocks.path_generator import (
     TrapezoidalPathGenerator,
 )
 
-MAX_PATH_BYTES = 256 * 1024
+MAX_PATH_BYTES = MAX_PATH_TEXT_BYTES  # one limit for files and for text sent by operators
 
 
 @dataclass(frozen=True)

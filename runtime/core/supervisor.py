@@ -29,14 +29,15 @@ class State(Enum):
     ESTOP = "ESTOP"
 
 
+# the commands that go through the slot; the e-stop never does (a flag, valid in every state)
 VALID = {
-    State.IDLE: {"path_start", "set_param", "reset", "estop"},
-    State.RUNNING: {"path_stop", "set_param", "estop"},
-    State.STOPPING: {"set_param", "estop"},
-    State.FAULT: {"reset", "estop"},
+    State.IDLE: {"path_start", "set_param", "reset"},
+    State.RUNNING: {"path_stop", "set_param"},
+    State.STOPPING: {"set_param"},
+    State.FAULT: {"reset"},
     State.ESTOP: {"reset"},
 }
-COMMANDS = ("path_start", "path_stop", "set_param", "reset", "estop")
+COMMANDS = ("path_start", "path_stop", "set_param", "reset")
 
 
 def state_of(loop) -> State:
@@ -68,16 +69,15 @@ def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
         }[state]
         return False, f"refused: {kind} is not valid in {state.value}: {why}", {}
     path = loop.path
-    if kind == "estop":
-        loop.estop()
-        return True, "e-stop: all valves neutral, latched", {}
     if kind == "reset":
         if state is State.IDLE:
             return True, "nothing to reset", {}
-        loop.io.reset()
-        why = _persisting_cause(loop)
-        if why is not None:  # a reset that cannot clear the cause changes nothing
-            loop.safe_state(why)
+        why = loop.problem()  # the monitors first: asking them changes nothing
+        if why is None:
+            loop.io.reset()  # a latched HAL or valve fault clears only by trying
+            why = loop.io.check()
+        if why is not None:  # the cause persists: the fault stays, the valves neutral
+            loop.safe_state(why, force=True)
             return False, f"refused: reset cannot clear the cause, which persists: {why}", {}
         loop.fault = None
         loop.estopped = False
@@ -114,9 +114,3 @@ def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
             return False, f"refused: {exc}", {}
     apply()
     return True, f"{args['block']}.{args['param']} = {args['value']!r}", {}
-
-
-def _persisting_cause(loop) -> str | None:
-    """What would fault the loop again at once: a HAL or sensor problem, or a monitor's."""
-    why = loop.io.check()
-    return why if why is not None else loop.problem()

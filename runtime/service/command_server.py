@@ -9,8 +9,10 @@ Every payload is decoded against its schema in ``contracts.operator`` before any
 on it, and every request is answered: a handler that fails for any reason answers with the
 reason and the server goes on. Path files are parsed and set_param values validated here, on
 the server's thread, so the loop only receives checked commands. The e-stop has its own
-queryable and thread, so no other request (a large path file, a command waiting on the loop)
-can delay it, and it e-stops whatever its payload holds. Zenoh's threads only enqueue.
+queryable: Zenoh's callback sets the loop's e-stop flag on arrival, whatever the payload
+holds, so no other request (a large path file, a command waiting on the loop) and no full
+queue can delay it; its own thread only waits for the loop's confirmation. Only the exact
+key e-stops (a wildcard query is refused). Otherwise Zenoh's threads only enqueue.
 
 Both threads beat a heartbeat; ``problem()`` says when one has died or stopped beating, and
 the service turns that into a latched fault with the valves neutral: an e-stop path that can
@@ -92,10 +94,25 @@ class CommandServer:
 
     # ---- threads ----
     def _enqueue(self, q: queue.Queue) -> Callable:
-        def on_query(query) -> None:  # runs on a Zenoh thread: enqueue only
-            name = str(query.key_expr).rsplit("/", 1)[-1]
-            if q is self._requests and name == "estop":
-                return  # the estop queryable answers it
+        estop_key = f"{self.base}/estop"
+
+        def on_query(query) -> None:  # runs on a Zenoh thread: a flag and a put, no more
+            key = str(query.key_expr)
+            name = key.rsplit("/", 1)[-1]
+            if q is self._estops:
+                if key != estop_key:  # a wildcard query (a monitoring tool's **) is no e-stop
+                    self._answer(query, False, {"error": f"e-stop only on {estop_key}"})
+                    return
+                reply = self.service.loop.submit("estop")  # flagged now, whatever comes next
+                try:
+                    q.put_nowait((query, reply))
+                except queue.Full:  # the flag is set; say so without waiting for the loop
+                    self._answer(query, True, {"message": "e-stop flagged", "state": "ESTOP"})
+                return
+            if name == "estop" or "*" in name:  # the estop queryable answers its own key
+                if "*" in name:
+                    self._answer(query, False, {"error": f"no wildcard requests ({key})"})
+                return
             try:
                 q.put_nowait(query)
             except queue.Full:
@@ -107,12 +124,13 @@ class CommandServer:
         while not self._stop.is_set():
             self._beats[beat] = time.monotonic()
             try:
-                query = q.get(timeout=_BEAT_S)
+                item = q.get(timeout=_BEAT_S)
             except queue.Empty:
                 continue
+            query, arg = item if isinstance(item, tuple) else (item, None)
             name = str(query.key_expr).rsplit("/", 1)[-1]
             try:
-                ok, body = handle(name, _payload(query))
+                ok, body = handle(name, _payload(query) if arg is None else arg)
             except Exception as exc:  # no request may take the server down
                 self.internal_errors += 1
                 self.last_internal_error = f"{name}: {type(exc).__name__}: {exc}"[:300]
@@ -132,8 +150,8 @@ class CommandServer:
             with contextlib.suppress(Exception):
                 query.drop()
 
-    def _serve_estop(self, name: str, _payload: bytes) -> tuple[bool, dict]:
-        reply = self.service.loop.submit("estop")  # whatever the payload says
+    def _serve_estop(self, name: str, reply) -> tuple[bool, dict]:
+        """Wait for the loop to confirm the e-stop flagged on arrival (whatever the payload)."""
         if not self._wait(reply, COMMAND_TIMEOUT_S, "estop"):
             return False, {"error": "e-stop flagged but the loop did not confirm it in time"}
         return True, {"message": reply.message, "state": self.service.loop.state.value}
