@@ -331,9 +331,14 @@ class EmulatorNode:
             return
 
         def tick(_k: int) -> bool:
-            self._serve(self._pending())
-            self._take_command()
-            self._tick()
+            try:
+                self._serve(self._pending())
+                self._take_command()
+                self._tick()
+            except Exception as exc:  # a failing publish or step: counted, the node goes on
+                self.internal_errors += 1
+                if self.internal_errors == 1:
+                    print(f"emulator node: tick failed: {type(exc).__name__}: {exc}", flush=True)
             return not self._stop.is_set()
 
         sched.run(tick)

@@ -88,10 +88,16 @@ def modules() -> list[tuple[str, Path]]:
     out = []
     for layer in ALLOWED:
         folder = ROOT / layer.replace(".", "/")
-        for p in folder.rglob("*.py"):
+        single = folder.with_suffix(".py")  # a layer that is one module (runtime/cli.py)
+        for p in [single] if single.is_file() else folder.rglob("*.py"):
             rel = p.relative_to(ROOT).with_suffix("")
             out.append((".".join(rel.parts), p))
     return out
+
+
+def test_every_layer_has_its_modules_scanned():
+    found = {layer_of(m) for m, _ in modules()}
+    assert found == set(ALLOWED), set(ALLOWED) - found
 
 
 def test_every_import_points_down_the_layers():

@@ -290,3 +290,14 @@ def test_a_reset_waiting_in_the_slot_cannot_undo_an_estop_of_the_same_tick(cfg):
     assert loop.state.value == "ESTOP"
     loop.tick(4)
     assert loop.state.value == "ESTOP" and all(u == 0.0 for u in io.written[-1])
+
+
+def test_replay_between_two_snapshots_skips_the_one_the_ring_has_since_overwritten(cfg):
+    """At 3400 ticks the ring holds 2200..3399: the snapshot of tick 2000 is gone with its
+    rows, so the replay starts at 2500 (it returned a negative index before)."""
+    rec = TickRecorder(3, 3, capacity=1200, snapshot_every=500)
+    loop, _ = make_loop(cfg, recorder=rec)
+    _run_with_plan(loop, {0: ("path_start", {"points": PATH})}, 3400)
+    start, _ = rec.replay_start()
+    assert start == 300 and rec.rows()[0][start] == 2500
+    assert outputs_identical(rec, replay(cfg, rec))

@@ -92,10 +92,11 @@ class TickRecorder:
         Raises ValueError when no snapshot of a held tick is kept (the recorder was never
         attached to a chain, or the ring overwrote every snapshotted tick).
         """
-        if not self.snapshots:
+        held = [(row, snap) for row, snap in self.snapshots if row >= self.overwritten]
+        if not held:  # never attached, or the ring has overwritten every snapshotted tick
             raise ValueError(
-                "the recording holds no chain snapshot: attach the recorder to the chain "
-                "(the control loop does) before the ticks it records"
+                "the recording holds no chain snapshot of a tick it still holds: attach the "
+                "recorder to the chain (the control loop does) before the ticks it records"
             )
-        row, snap = self.snapshots[0]
+        row, snap = held[0]  # rows overwritten since the last snapshot was kept are skipped
         return row - self.overwritten, snap

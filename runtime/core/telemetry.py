@@ -55,13 +55,15 @@ class Telemetry:
         self._cap = capacity
         self._head = 0  # rows written by the loop
         self._tail = 0  # rows taken by the writer
-        self.dropped = 0
+        self._dropped_ring = 0  # rows the loop could not put in a full ring (the loop writes it)
+        self._dropped_io = 0  # rows the writer could not store (the writer writes it)
         self.written = 0  # rows in the file (handed to the kernel: they survive a crash)
         self.synced = 0  # rows on the disk itself (fsync)
         self.publish_errors = 0
         self.error: str | None = None  # set while the file cannot be written
-        self.write_failures = 0
-        self._unseen: str | None = None  # a failure not yet reported by problem()
+        self.write_failures = 0  # written by the writer thread only
+        self._failures_seen = 0  # written by whoever asks problem() (the loop's monitor)
+        self._last_failure = ""
         self._publish = publish
         self._block = block_when_full
         self._path = Path(path) if path else None
@@ -97,11 +99,12 @@ class Telemetry:
         A failure is reported at least once even if the next write succeeded before this was
         asked (a simulation runs many ticks between two polls).
         """
-        unseen, self._unseen = self._unseen, None
+        failures = self.write_failures  # one writer, one reader: no lock, nothing lost
+        new, self._failures_seen = failures != self._failures_seen, failures
         if self.error is not None:
             return self.error
-        if unseen is not None:
-            return unseen
+        if new:
+            return self._last_failure
         if self._thread is not None and not self._thread.is_alive() and not self._stop.is_set():
             return "telemetry: the writer thread stopped"
         return None
@@ -110,12 +113,16 @@ class Telemetry:
         """The next row to fill, or None when the ring is full (the tick is then dropped)."""
         waited = 0.0
         while self._head - self._tail >= self._cap:
-            if not self._block or self.problem() is not None or waited > BLOCK_TIMEOUT_S:
-                self.dropped += 1
+            if not self._block or self.error is not None or waited > BLOCK_TIMEOUT_S:
+                self._dropped_ring += 1
                 return None
             time.sleep(0.001)
             waited += 0.001
         return self._ring[self._head % self._cap]
+
+    @property
+    def dropped(self) -> int:
+        return self._dropped_ring + self._dropped_io
 
     def commit(self) -> None:
         self._head += 1
@@ -149,10 +156,8 @@ class Telemetry:
             try:
                 self._write(buf.getvalue().encode())
             except OSError as exc:
-                self.dropped += len(block)
-                self.write_failures += 1
-                self.error = f"telemetry: cannot write {self._path}: {exc.strerror or exc}"
-                self._unseen = self.error
+                self._dropped_io += len(block)
+                self._fail(f"telemetry: cannot write {self._path}: {exc.strerror or exc}")
             else:
                 self.written += len(block)
                 self.error = None
@@ -171,9 +176,13 @@ class Telemetry:
         try:
             os.fsync(self._fd)
             self.synced = self.written
-        except OSError as exc:
-            self.error = f"telemetry: cannot sync {self._path}: {exc.strerror or exc}"
+        except OSError as exc:  # the rows may not reach the disk: as much a fault as a write
+            self._fail(f"telemetry: cannot sync {self._path}: {exc.strerror or exc}")
         self._last_sync = time.monotonic()
+
+    def _fail(self, why: str) -> None:
+        self.error = self._last_failure = why
+        self.write_failures += 1
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -185,7 +194,7 @@ class Telemetry:
         try:
             self._drain()
         except Exception as exc:  # whatever happens, report it and keep the writer alive
-            self.error = f"telemetry: {type(exc).__name__}: {exc}"[:300]
+            self._fail(f"telemetry: {type(exc).__name__}: {exc}"[:300])
 
     def close(self) -> None:
         self._stop.set()
