@@ -181,7 +181,7 @@ def run_zenoh(out: str, seconds: float, port: int) -> None:
     class Recording(ZenohHal):
         def write(self, commands):
             super().write(commands)
-            rows.append((self._latest_seq, time.monotonic_ns()))
+            rows.append((self.latest_seq, time.monotonic_ns()))
 
     hal = Recording(
         "bench", connect=(f"tcp/127.0.0.1:{port}",), stale_periods=1000, connect_timeout_s=60

@@ -95,8 +95,6 @@ class Faults:
         else:
             self.more += 1
 
-    append = add  # list-like, for callers written against the old list
-
     def clear(self) -> None:
         self._counts.clear()
         self.more = 0

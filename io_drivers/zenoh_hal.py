@@ -246,8 +246,6 @@ class ZenohHal:
         """The sequence number of the newest accepted sensor message (-1: none yet)."""
         return self._last_seq
 
-    _latest_seq = latest_seq  # the name benchmarks/bench_hil.py reads
-
     def counters(self) -> dict[str, int]:
         return {"rejected": self.rejected, "tx_errors": self.tx_errors}
 

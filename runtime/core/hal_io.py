@@ -19,9 +19,8 @@ class HalIO:
         hal,
         inputs: Sequence[str],
         outputs: Sequence[str],
-        channel_of: dict[str, str] | None = None,
     ) -> None:
-        mapping = {**SIGNAL_CHANNELS, **(channel_of or {})}
+        mapping = SIGNAL_CHANNELS
         missing = [s for s in inputs if s not in mapping or mapping[s] not in hal.channels]
         if missing:
             raise ValueError(f"no HAL channel for chain inputs {missing}")

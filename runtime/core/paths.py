@@ -168,34 +168,3 @@ def _check_duration(
 
 def _zeros(values: list[float | None]) -> list[float]:
     return [0.0 if v is None else v for v in values]
-
-
-def _measure_planning(repeats: int = 200) -> tuple[float, float]:
-    """Median and p99 ms of the generator's start() with MAX_POINTS random points."""
-    import random
-    import statistics
-    import time
-
-    from config import load_crane
-
-    crane = load_crane()
-    limits = crane.axes(["slew", "main", "knuckle"])
-    gen = TrapezoidalPathGenerator(0.01, limits, crane.u_threshold)
-    rng = random.Random(1)
-    pts = [[rng.uniform(a.lower, a.upper) for a in limits] for _ in range(MAX_POINTS)]
-    speeds = [1.0] * MAX_POINTS
-    times = []
-    for _ in range(repeats):
-        gen.reset()
-        t = time.perf_counter()
-        try:
-            gen.start(pts, start=[0.0, 1.3, 1.9], speeds=speeds)
-        finally:
-            times.append(time.perf_counter() - t)
-    times.sort()
-    return statistics.median(times) * 1e3, times[int(0.99 * (len(times) - 1))] * 1e3
-
-
-if __name__ == "__main__":
-    median_ms, p99_ms = _measure_planning(1000)
-    print(f"start() with {MAX_POINTS} points: median {median_ms:.3f} ms, p99 {p99_ms:.3f} ms")
