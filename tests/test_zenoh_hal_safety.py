@@ -277,6 +277,8 @@ def test_random_messages_never_raise_nor_give_an_implausible_ok_value(live, msg)
         msg["seq"] = hal._last_seq + seq if how == "off" else seq
         msg = json.dumps(msg, allow_nan=True)
     r = deliver(node, hal, msg, timeout=2.0)
+    # read() turns an exception of its own into a fault: none may have happened
+    assert not any("receive error" in f for f in hal.faults), list(hal.faults)
     for ch in CHANNELS:
         if r.quality[ch] is Quality.OK:
             v = r.values[ch]
