@@ -292,3 +292,29 @@ def test_a_path_generator_of_any_name_runs_in_crane_sim(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["actuators"]["main"]["max_abs_error"] < 0.01
+
+
+def test_telemetry_leaves_no_garbage_for_a_collector_that_is_off(tmp_path):
+    """The loop runs with the garbage collector off: writing telemetry must create no
+    reference cycles (np.savetxt made one per block: 0.45 MB/s of leak in `crane run`)."""
+    import gc
+
+    from runtime.core.telemetry import Telemetry
+
+    tel = Telemetry(["a", "b", "c"], tmp_path / "telemetry.csv")
+    tel.start()
+    tel._stop.set()  # the test drains by hand
+    tel._thread.join()
+    gc.collect()
+    gc.disable()
+    try:
+        for k in range(3000):
+            row = tel.row()
+            row[:] = (k, 0.5, -1.25)
+            tel.commit()
+            tel._drain()
+        assert gc.collect() < 50  # unreachable objects the drains left behind
+    finally:
+        gc.enable()
+        tel.close()
+    assert len((tmp_path / "telemetry.csv").read_text().splitlines()) == 3001

@@ -13,7 +13,7 @@ Format: CSV with one header line, one row per tick, SI units; ``state`` is 0 IDL
 
 from __future__ import annotations
 
-import io
+import gc
 import os
 import threading
 import time
@@ -28,6 +28,7 @@ STATE_CODES = {s: i for i, s in enumerate(State)}  # 0 IDLE .. 4 ESTOP, as docum
 BASE_COLUMNS = ("tick", "t", "state", "progress", "lateness_us")
 SYNC_EVERY_S = 1.0  # rows reach the disk itself (fsync) at most this long after the tick
 BLOCK_TIMEOUT_S = 5.0  # lockstep: how long the loop waits for a writer that makes no progress
+GC_EVERY_S = 10.0  # with the collector off for the loop, the writer thread collects this often
 
 
 def create_exclusive(path: Path) -> int:
@@ -52,6 +53,7 @@ class Telemetry:
     ) -> None:
         self.columns = tuple(columns)
         self._ring = np.zeros((capacity, len(self.columns)))
+        self._row_format = ",".join(["%.10g"] * len(self.columns)) + "\n"
         self._cap = capacity
         self._head = 0  # rows written by the loop
         self._tail = 0  # rows taken by the writer
@@ -60,6 +62,7 @@ class Telemetry:
         self.written = 0  # rows in the file (handed to the kernel: they survive a crash)
         self.synced = 0  # rows on the disk itself (fsync)
         self.publish_errors = 0
+        self.gc_max_ms = 0.0  # the longest collection the writer thread ran
         self.error: str | None = None  # set while the file cannot be written
         self.write_failures = 0  # written by the writer thread only
         self._failures_seen = 0  # written by whoever asks problem() (the loop's monitor)
@@ -151,10 +154,11 @@ class Telemetry:
         block = self._ring[idx]
         self._tail = head
         if self._fd is not None:
-            buf = io.StringIO()
-            np.savetxt(buf, block, delimiter=",", fmt="%.10g")
+            # %-formatting, not np.savetxt: savetxt makes a reference cycle per call, which
+            # the collector (off during the loop) never frees: 0.45 MB/s of leak
+            text = "".join(self._row_format % tuple(r) for r in block.tolist())
             try:
-                self._write(buf.getvalue().encode())
+                self._write(text.encode())
             except OSError as exc:
                 self._dropped_io += len(block)
                 self._fail(f"telemetry: cannot write {self._path}: {exc.strerror or exc}")
@@ -185,8 +189,17 @@ class Telemetry:
         self.write_failures += 1
 
     def _run(self) -> None:
+        last_gc = time.monotonic()
         while not self._stop.is_set():
             self._drain_guarded()
+            if not gc.isenabled() and time.monotonic() - last_gc >= GC_EVERY_S:
+                # The collector is off for the loop (RT set-up), but the server threads
+                # still make reference cycles (a status flood grew the process by MBs);
+                # collecting here, off the loop, bounds that at the cost of a short pause.
+                t = time.perf_counter()
+                gc.collect()
+                self.gc_max_ms = max(self.gc_max_ms, (time.perf_counter() - t) * 1e3)
+                last_gc = time.monotonic()
             time.sleep(0.005)
         self._drain_guarded()
 

@@ -286,6 +286,7 @@ class RuntimeService:
             "synced": t.synced,
             "dropped": t.dropped,
             "error": t.error,
+            "gc_max_ms": round(t.gc_max_ms, 3),
         }
 
     def status(self) -> dict:
