@@ -318,3 +318,40 @@ def test_telemetry_leaves_no_garbage_for_a_collector_that_is_off(tmp_path):
         gc.enable()
         tel.close()
     assert len((tmp_path / "telemetry.csv").read_text().splitlines()) == 3001
+
+
+# ---- the crane must stand still with every valve neutral ----
+@pytest.mark.parametrize("at", [150, 700, 1500])
+def test_an_estop_mid_path_brings_the_crane_to_rest_without_a_motion_fault(tmp_path, at):
+    svc = sim_service(tmp_path)
+    svc.telemetry.start()
+    start_demo(svc)
+    for k in range(at):
+        svc.tick(k)
+    svc.loop.submit("estop")
+    for k in range(at, at + 400):
+        svc.tick(k)
+    svc.close()
+    assert svc.loop.state is State.ESTOP and svc.loop.fault is None, svc.loop.fault
+
+
+def test_a_stuck_valve_after_an_estop_is_uncommanded_motion_and_blocks_the_reset(tmp_path):
+    svc = sim_service(tmp_path)
+    svc.telemetry.start()
+    start_demo(svc)
+    for k in range(300):
+        svc.tick(k)
+    assert abs(svc.loop.sent[1]) > 0.2  # the main valve is open
+    svc.hal.emu.valve_stuck("main")  # and stays open: the e-stop cannot close it
+    svc.loop.submit("estop")
+    k = 300
+    while svc.loop.fault is None and k < 800:
+        svc.tick(k)
+        k += 1
+    assert svc.loop.state is State.ESTOP
+    assert "uncommanded motion: main" in (svc.loop.fault or ""), svc.loop.fault
+    reply = svc.loop.submit("reset")
+    svc.tick(k)
+    assert not reply.ok and "moving" in reply.message
+    assert svc.status()["fault"].startswith("uncommanded motion")
+    svc.close()

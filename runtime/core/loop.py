@@ -25,6 +25,7 @@ from runtime.core.clock import Clock
 from runtime.core.recorder import TickRecorder
 from runtime.core.scheduler import FixedPeriodScheduler
 from runtime.core.slot import LatestValueSlot, Reply
+from runtime.core.standstill import StandstillWatch
 from runtime.core.supervisor import State, apply_command, state_of
 
 MONITOR_EVERY = 10  # ticks between polls of the monitors (0.1 s at 10 ms)
@@ -127,6 +128,8 @@ class ControlLoop:
         io.on_fault = self.safe_state
         self._neutral = [0.0] * len(cfg.outputs)
         self.sent: Sequence[float] = self._neutral
+        xs = [(n, i) for i, n in enumerate(cfg.inputs) if n.startswith("x_")]
+        self.standstill = StandstillWatch([n for n, _ in xs], [i for _, i in xs], cfg.ts)
 
     # ---- from other threads ----
     def submit(self, kind: str, prepared: Callable[[], None] | None = None, **args: Any) -> Reply:
@@ -219,12 +222,28 @@ class ControlLoop:
             else:
                 self._apply(cmd, inputs)
         outputs = self.chain.step(inputs)
-        if self.fault is not None or self.estopped:
+        neutral = self.fault is not None or self.estopped
+        if neutral:
             outputs = self._neutral
         self.io.write_outputs(outputs)
         self.sent = outputs
+        moved = self.standstill.update(inputs, neutral)
+        if moved is not None:
+            self._latch_motion(moved)
         if self.recorder is not None:
             self.recorder.record(k, inputs, outputs)
+
+    def _latch_motion(self, why: str) -> None:
+        """The crane moves with every valve neutral: latched as a fault, and shown even when
+        another fault was latched first (the operator must know the boom is moving)."""
+        if self.fault is None:
+            self.safe_state(why)
+            return
+        self.faults_total += 1
+        if len(self.fault_history) < FAULT_HISTORY:
+            self.fault_history.append({"tick": self.k, "reason": why})
+        if "uncommanded motion" not in self.fault:
+            self.fault = f"{self.fault}; {why}"
 
     def _answer_estops(self) -> None:
         if self._estop_request:  # e.g. the tick failed before it took the flag

@@ -72,6 +72,9 @@ def apply_command(loop, cmd, inputs: Sequence[float]) -> tuple[bool, str, dict]:
     if kind == "reset":
         if state is State.IDLE:
             return True, "nothing to reset", {}
+        moving = loop.standstill.moving()
+        if moving is not None:  # a reset must not take over a crane that is still moving
+            return False, f"refused: the crane is moving with every valve neutral: {moving}", {}
         why = loop.problem()  # the monitors first: asking them changes nothing
         if why is None:
             loop.io.reset()  # a latched HAL or valve fault clears only by trying

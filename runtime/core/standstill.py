@@ -1,0 +1,71 @@
+"""With every valve commanded neutral (ESTOP, FAULT) the crane must come to rest and stay.
+
+A valve stuck open, a second controller on the valves, a peer injecting commands: without
+this the runtime says ESTOP while the boom still moves. The watch takes the measured
+positions where the crane came to rest ``SETTLE_S`` after the valves went neutral; a move
+beyond ``TOLERANCE`` from there is "uncommanded motion", which the loop latches and reports;
+and a reset is refused while the positions still change (``moving``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+SETTLE_S = 1.0  # the spools close and the booms and slew stop within this
+TOLERANCE = 0.005  # m or rad: far above the sensors' noise, below any motion that matters
+
+
+class StandstillWatch:
+    def __init__(self, names: Sequence[str], indices: Sequence[int], ts: float) -> None:
+        """``names``/``indices``: the position inputs (``x_<axis>``) and their chain indices."""
+        self.names = [n.removeprefix("x_") for n in names]
+        self._idx = list(indices)
+        self._n = max(1, math.ceil(SETTLE_S / ts))
+        self._ring = [[0.0] * len(self._idx) for _ in range(self._n)]  # the last SETTLE_S
+        self._k = 0
+        self._neutral_ticks = 0
+        self._rest: list[float] | None = None
+
+    def update(self, inputs: Sequence[float], neutral: bool) -> str | None:
+        """Record this tick's positions; the reason when the crane moves though neutral."""
+        pos = self._ring[self._k % self._n]
+        for j, i in enumerate(self._idx):
+            pos[j] = inputs[i]
+        self._k += 1
+        if not neutral:
+            self._neutral_ticks = 0
+            self._rest = None
+            return None
+        self._neutral_ticks += 1
+        if self._neutral_ticks == self._n:
+            self._rest = list(pos)  # where it came to rest
+            return None
+        rest = self._rest
+        if rest is None:
+            return None
+        for j, name in enumerate(self.names):
+            d = pos[j] - rest[j]
+            if d > TOLERANCE or d < -TOLERANCE:
+                self._rest = list(pos)  # report a move once, then watch from here
+                return (
+                    f"uncommanded motion: {name} moved {1e3 * d:+.0f} m{_unit(name)} "
+                    "with every valve commanded neutral"
+                )
+        return None
+
+    def moving(self) -> str | None:
+        """How the positions changed over the last ``SETTLE_S``, if beyond the tolerance."""
+        if self._k < self._n:
+            return None
+        now = self._ring[(self._k - 1) % self._n]
+        then = self._ring[self._k % self._n]
+        for j, name in enumerate(self.names):
+            d = now[j] - then[j]
+            if abs(d) > TOLERANCE:
+                return f"{name} moved {1e3 * d:+.0f} m{_unit(name)} in the last {SETTLE_S:g} s"
+        return None
+
+
+def _unit(name: str) -> str:
+    return "rad" if name == "slew" else "m"
