@@ -278,3 +278,32 @@ def test_a_path_name_resolves_only_inside_the_paths_folder(tmp_path):
         assert ok, body
     finally:
         lv.close()
+
+
+def test_a_request_that_waited_too_long_in_the_queue_is_answered_not_executed(
+    tmp_path, monkeypatch
+):
+    """Requests an operator's CLI has given up on must not start a path later."""
+    from config import CONFIG_DIR
+    from runtime.service import command_server
+
+    lv = Live(CONFIG_DIR / "controllers" / "path_p_ff.yaml", tmp_path / "run")
+    try:
+        real = command_server.decode_request
+
+        def slow(name, payload):  # the first request holds the server thread for 3 s
+            if name == "paths":
+                time.sleep(3.0)
+            return real(name, payload)
+
+        monkeypatch.setattr(command_server, "decode_request", slow)
+        blocker = threading.Thread(target=lv.query, args=("paths",))
+        blocker.start()
+        time.sleep(0.3)
+        ok, body = lv.query("path_start", json.dumps({"name": "demo"}), timeout=10.0)
+        blocker.join()
+        assert ok is False and "expired in the queue" in body["error"], body
+        lv.wait_ticks(5)
+        assert lv.svc.loop.state is State.IDLE
+    finally:
+        lv.close()

@@ -37,6 +37,7 @@ from runtime.core.paths import load_path
 COMMAND_TIMEOUT_S = 2.0  # the loop takes a command at its next tick; this is generous
 ANSWER_TIMEOUT_S = 10.0  # once taken, the loop answers in the same tick
 HEARTBEAT_TIMEOUT_S = 5.0  # a server thread silent this long has stopped serving
+QUEUED_MAX_S = 2.0  # a request that waited longer for the server is answered, not executed
 _BEAT_S = 0.1
 _QUEUE = 64  # pending requests; beyond that a request is answered "busy" at once
 
@@ -114,7 +115,7 @@ class CommandServer:
                     self._answer(query, False, {"error": f"no wildcard requests ({key})"})
                 return
             try:
-                q.put_nowait(query)
+                q.put_nowait((query, time.monotonic()))
             except queue.Full:
                 self._answer(query, False, {"error": "busy: too many pending requests"})
 
@@ -127,10 +128,15 @@ class CommandServer:
                 item = q.get(timeout=_BEAT_S)
             except queue.Empty:
                 continue
-            query, arg = item if isinstance(item, tuple) else (item, None)
+            query, arg = item
             name = str(query.key_expr).rsplit("/", 1)[-1]
+            if isinstance(arg, float) and time.monotonic() - arg > QUEUED_MAX_S:
+                # the operator's CLI has given up on it by now: doing it anyway would be a
+                # command nobody is waiting for (a path starting long after it was asked)
+                self._answer(query, False, {"error": "expired in the queue; nothing changed"})
+                continue
             try:
-                ok, body = handle(name, _payload(query) if arg is None else arg)
+                ok, body = handle(name, _payload(query) if isinstance(arg, float) else arg)
             except Exception as exc:  # no request may take the server down
                 self.internal_errors += 1
                 self.last_internal_error = f"{name}: {type(exc).__name__}: {exc}"[:300]
