@@ -120,9 +120,11 @@ def test_telemetry_that_cannot_write_is_a_fault_not_a_hang(tmp_path):
     status = svc.status()
     assert status["state"] == "FAULT" and "No space left" in status["telemetry"]["error"]
     assert status["telemetry"]["dropped"] > 0
+    for j in range(k, k + 150):  # the valves are neutral: let the crane come to rest
+        svc.tick(j)
     # a reset is refused while the cause persists, and says why
     reply = svc.loop.submit("reset")
-    svc.tick(k)
+    svc.tick(k + 150)
     assert not reply.ok and "persists" in reply.message and "No space" in reply.message
     svc.close()
     summary = svc.summary()

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 SETTLE_S = 1.0  # the spools close and the booms and slew stop within this
 TOLERANCE = 0.005  # m or rad: far above the sensors' noise, below any motion that matters
+NOISE = 0.0005  # m or rad: what the position sensors may jitter between two ticks
 
 
 class StandstillWatch:
@@ -55,15 +56,18 @@ class StandstillWatch:
         return None
 
     def moving(self) -> str | None:
-        """How the positions changed over the last ``SETTLE_S``, if beyond the tolerance."""
-        if self._k < self._n:
+        """Whether the crane still moves, over the ticks since the valves went neutral (up to
+        half of ``SETTLE_S``): beyond ``TOLERANCE`` per half second, plus ``NOISE``."""
+        w = min(self._neutral_ticks, self._n // 2, self._k - 1)  # only ticks recorded
+        if w < 1:
             return None
         now = self._ring[(self._k - 1) % self._n]
-        then = self._ring[self._k % self._n]
+        then = self._ring[(self._k - 1 - w) % self._n]
+        limit = TOLERANCE * w / max(self._n // 2, 1) + NOISE
         for j, name in enumerate(self.names):
             d = now[j] - then[j]
-            if abs(d) > TOLERANCE:
-                return f"{name} moved {1e3 * d:+.0f} m{_unit(name)} in the last {SETTLE_S:g} s"
+            if abs(d) > limit:
+                return f"{name} moved {1e3 * d:+.1f} m{_unit(name)} in the last {w} ticks"
         return None
 
 
