@@ -12,11 +12,63 @@ from pathlib import Path
 
 import numpy as np
 
-from config import CONFIG_DIR, CraneConfig, Section, crane_of, load_yaml
+from config import CONFIG_DIR, ConfigError, CraneConfig, Section, crane_of, is_file, load_yaml, show
 from plant_emulator import layout as L
 
-DEFAULT_EMULATOR = CONFIG_DIR / "emulator_hmf2020k4.yaml"
+PLANT_DIR = CONFIG_DIR / "emulator"
+DEFAULT_EMULATOR = PLANT_DIR / "nominal.yaml"
 LPM = 1.0 / 60000.0  # l/min -> m^3/s
+MAX_BASE_DEPTH = 4  # a plant file may name a base plant, which may name its own, this deep
+
+
+def plant_names() -> list[str]:
+    """The plants shipped in config/emulator/, by name (the file name without .yaml)."""
+    return sorted(p.stem for p in PLANT_DIR.glob("*.yaml"))
+
+
+def resolve_plant(name_or_file: str | Path) -> Path:
+    """A plant given by name (``nominal``, ``lab``) or as a path to a YAML file."""
+    text = str(name_or_file)
+    if text in plant_names():
+        return PLANT_DIR / f"{text}.yaml"
+    path = Path(text)
+    if is_file(path):
+        return path
+    raise ConfigError(
+        show(text), "", f"no such plant: not one of {', '.join(plant_names())} and not a file"
+    )
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """``over`` laid on ``base``: mappings merge key by key, anything else replaces."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def _plant_data(path: Path, depth: int = 0) -> tuple[dict, str]:
+    """A plant file's mapping with its ``base:`` plant merged under it, and a name for errors
+    that says which files the values came from."""
+    data = load_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(path, "", f"expected a mapping, got {type(data).__name__}")
+    if "base" not in data:
+        return data, str(path)
+    root = Section(data, path)
+    ref = root.string("base")
+    if depth >= MAX_BASE_DEPTH:
+        raise root.error("base", f"plant files name bases more than {MAX_BASE_DEPTH} deep")
+    base_path = path.parent / ref
+    if not is_file(base_path):
+        base_path = PLANT_DIR / ref
+    if not is_file(base_path):
+        raise root.error(
+            "base", f"base plant {show(ref)} not found next to the file or in {PLANT_DIR}"
+        )
+    base, origin = _plant_data(base_path, depth + 1)
+    over = {k: v for k, v in data.items() if k != "base"}
+    return _merge(base, over), f"{path} (on base {origin})"
 
 
 @dataclass
@@ -51,7 +103,8 @@ class CylinderSpec:
 
 @dataclass
 class EmulatorParams:
-    file: str
+    file: str  # where the values came from, for messages
+    plant: str  # the plant's name: its file name without .yaml
     crane: CraneConfig
     step_s: float
     tick_s: float
@@ -106,10 +159,18 @@ def _pos(sec: Section, key: str, default=...) -> float:
     return sec.number(key, default, lo=0.0, lo_open=True)
 
 
-def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
-    """Load and validate the emulator config; errors name the file and the key."""
-    path = Path(path)
-    root = Section(load_yaml(path), path)
+def load_emulator(plant: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
+    """Load and validate a plant (a name in config/emulator/ or a file); errors name the file
+    and the key."""
+    path = resolve_plant(plant)
+    data, origin = _plant_data(path)
+    return params_from_mapping(data, origin, path)
+
+
+def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
+    """Validate a plant mapping (a file's, or a generated variant's); ``origin`` names it in
+    errors and ``path`` is where a relative crane file is looked for."""
+    root = Section(data, origin)
     root.reject_unknown(
         (
             "crane",
@@ -125,7 +186,7 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
             "sensors",
         )
     )
-    crane = crane_of(root, path)
+    crane = crane_of(root, Path(path))
     g = crane.geometry
 
     num = root.section("numerics")
@@ -254,7 +315,8 @@ def load_emulator(path: str | Path = DEFAULT_EMULATOR) -> EmulatorParams:
         raise num.error("step_s", f"the tick {tick} s must be a whole number of steps of {step} s")
     sensors = root.section("sensors")
     return EmulatorParams(
-        file=str(path),
+        file=origin,
+        plant=Path(path).stem,
         crane=crane,
         step_s=step,
         tick_s=tick,

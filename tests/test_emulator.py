@@ -259,10 +259,28 @@ def test_malformed_emulator_config_is_refused(tmp_path):
     p = tmp_path / "emu.yaml"
     p.write_text(text)
     (tmp_path / "crane_hmf2020k4.yaml").write_text(
-        (DEFAULT_EMULATOR.parent / "crane_hmf2020k4.yaml").read_text()
+        (DEFAULT_EMULATOR.parent.parent / "crane_hmf2020k4.yaml").read_text()
     )
     with pytest.raises(ConfigError, match=r"emu.yaml: oil.bulk_modulus: expected a number in \(0"):
         load_emulator(p)
+
+
+def test_a_plant_on_a_base_names_both_files_in_its_errors(tmp_path):
+    """A plant file that overrides a shipped plant: its values win, and a bad value is reported
+    with the file it came from and the base it stands on."""
+    p = tmp_path / "mine.yaml"
+    p.write_text("base: nominal.yaml\npayload: {mass: 100.0}\n")
+    assert load_emulator(p).payload_mass == 100.0
+    assert load_emulator(p).wire_length == load_emulator("nominal").wire_length
+    p.write_text("base: nominal.yaml\noil: {bulk_modulus: -1}\n")
+    where = r"mine.yaml \(on base .*nominal.yaml\): oil.bulk_modulus"
+    with pytest.raises(ConfigError, match=where):
+        load_emulator(p)
+    p.write_text("base: nowhere.yaml\n")
+    with pytest.raises(ConfigError, match=r"mine.yaml: base: base plant 'nowhere.yaml' not found"):
+        load_emulator(p)
+    with pytest.raises(ConfigError, match=r"no such plant: not one of lab, nominal"):
+        load_emulator("labb")
 
 
 def test_emulator_kff_follows_from_its_own_parameters(emu):

@@ -1,4 +1,4 @@
-# Plant emulator of the HMF 2020K4 loader crane (../shared/design/PLANT_MODEL.md).
+# The "nominal" plant: the HMF 2020K4 loader crane as the seed simulated it (../shared/design/PLANT_MODEL.md).
 # Geometry and strokes come from the crane file, so the emulator and the controller agree on
 # the crane; the emulator evaluates that geometry exactly (no polynomial fits). Every value the
 # seed does not give is marked "assumption:" with the reason. SI units throughout; pressures in
@@ -34,7 +34,10 @@ cylinders:
     area_a: 0.0123
     area_b: 0.0123
     qmax_lpm: 8.767
-    deadband_out: 0.22          # Paper E Table 6
+    # Paper A Table 5 (0.23), as in the controller's crane file; Paper E Table 6 gives 0.22
+    # for the same valve. The nominal plant keeps the controller's value: it is the plant the
+    # controller's model describes exactly.
+    deadband_out: 0.23
     deadband_in: -0.26
     cbv: double
     # assumption: a slew brake-valve setting (low crack, high pilot ratio, damped pilot) that
