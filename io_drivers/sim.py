@@ -8,19 +8,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 
-from config import Section
+from config import ConfigError, Section, show
 from contracts.emulator import CHANNELS
 from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
 from contracts.signals import VALVES, check_pose
 from plant_emulator.model import CraneEmulator
-from plant_emulator.params import DEFAULT_EMULATOR, load_emulator
+from plant_emulator.params import DEFAULT_EMULATOR, load_emulator, plant_names, resolve_plant
 from plant_emulator.sensors import SensorSample
 
 
 class SimHal:
-    def __init__(self, emu: CraneEmulator) -> None:
+    def __init__(self, emu: CraneEmulator, plant_file: str | Path | None = None) -> None:
         self.emu = emu
+        # which plant this run ran on, for the run's summary: its name and its file (without
+        # one given, where the parameters say they came from)
+        self.plant = {
+            "name": emu.params.plant,
+            "file": emu.params.file if plant_file is None else str(Path(plant_file).resolve()),
+        }
         self.channels = CHANNELS
         self.faults = Faults()  # nothing here fails on its own; bounded like every HAL's
         self._health = {ch: ChannelHealth(period_s=emu.params.tick_s) for ch in CHANNELS}
@@ -63,10 +70,33 @@ class SimHal:
         pass
 
 
+def plant_of(s: Section) -> Path:
+    """The plant a ``sim`` section names in ``plant:``: a shipped plant's name (nominal, lab)
+    or a YAML file, relative to the run config's folder; nominal when there is none."""
+    if s.has("emulator"):  # the key's old name: say what it is now rather than "unknown"
+        raise s.error("emulator", "renamed: name the plant with plant: NAME|FILE")
+    if not s.has("plant"):
+        return DEFAULT_EMULATOR
+    text = s.string("plant")
+    if text in plant_names():
+        return resolve_plant(text)
+    path = Path(text)
+    if not path.is_absolute():
+        path = Path(s.file).parent / path
+    try:
+        return resolve_plant(path)
+    except ConfigError:
+        raise s.error(
+            "plant",
+            f"no such plant {show(text)}: not one of {', '.join(plant_names())} and no file {path}",
+        ) from None
+
+
 def from_config(sec: Section, ctx: HalContext) -> SimHal:
     """The ``sim`` backend: the emulator in this process, from the ``hal:`` section."""
     s = sec.section("sim") if sec.has("sim") else Section({}, sec.file, f"{sec.key}.sim")
-    s.reject_unknown(("emulator", "payload_mass", "wire_length", "pose", "seed"))
+    s.reject_unknown(("plant", "emulator", "payload_mass", "wire_length", "pose", "seed"))
+    plant = plant_of(s)
     pose = s.raw("pose", None)
     if pose is not None:
         try:  # the shape first: building the emulator takes a while
@@ -76,9 +106,13 @@ def from_config(sec: Section, ctx: HalContext) -> SimHal:
     payload_mass = s.number("payload_mass", None, lo=0.0) if s.has("payload_mass") else None
     wire_length = s.number("wire_length", None, lo=0.0) if s.has("wire_length") else None
     seed = s.integer("seed", None) if s.has("seed") else None
-    emu = CraneEmulator(load_emulator(s.string("emulator", str(DEFAULT_EMULATOR))))
+    try:
+        params = load_emulator(plant)
+    except ConfigError as exc:  # the plant file's own error, and which key led to it
+        raise s.error("plant", f"the plant file is invalid: {exc}") from None
+    emu = CraneEmulator(params)
     try:
         emu.reset(pose=pose, payload_mass=payload_mass, wire_length=wire_length, seed=seed)
-    except ValueError as exc:
-        raise s.error("pose", str(exc)) from None
-    return SimHal(emu)
+    except ValueError as exc:  # the pose, payload or wire against the plant: the message says
+        raise ConfigError(s.file, s.key, str(exc)) from None
+    return SimHal(emu, plant)

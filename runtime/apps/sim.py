@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from operator import attrgetter, itemgetter
+from pathlib import Path
 
 import numpy as np
 
@@ -37,6 +38,51 @@ TRUTH: dict[str, Callable] = {
     "tip_z": lambda tr: tr.tip[2],
     "slew_true": lambda tr: tr.actuators["slew"],
 }
+
+
+# truth.csv (crane sim): the emulator's ground truth every tick, SI units, world frame; alpha
+# radial and beta tangential (slew frame), energy drawn from the supply since reset
+TRUTH_CSV = (
+    "t",
+    "tip_x",
+    "tip_y",
+    "tip_z",
+    "tip_rigid_x",
+    "tip_rigid_y",
+    "tip_rigid_z",
+    "alpha",
+    "beta",
+    "energy_j",
+)
+
+
+class TruthRecorder:
+    """The plant's ground truth (TRUTH_CSV) of every tick into an array allocated once for
+    ``capacity`` ticks, written as CSV once at the end: the tick pays one row assignment, no
+    formatting. ``record`` is the service run's ``on_tick`` hook (or called from one)."""
+
+    def __init__(self, hal: Hal, capacity: int) -> None:
+        if hal.truth is None:
+            raise ValueError(f"the HAL {type(hal).__name__} reports no ground truth")
+        self._hal = hal
+        # zeros: the pages a short run never reaches are never touched, so cost no memory
+        self.data = np.zeros((capacity, len(TRUTH_CSV)))
+        self.n = 0
+
+    def record(self, k: int) -> None:
+        if self.n >= len(self.data):
+            return
+        tr = self._hal.truth
+        self.data[self.n] = (tr.t, *tr.tip, *tr.tip_rigid, tr.alpha, tr.beta, tr.energy_drawn)
+        self.n += 1
+
+    def write(self, path: str | Path) -> None:
+        """The rows recorded so far as CSV (header TRUTH_CSV), in the telemetry's number
+        format, so ``read_telemetry`` reads it back."""
+        fmt = ",".join(["%.10g"] * len(TRUTH_CSV)) + "\n"
+        with open(path, "w") as f:
+            f.write(",".join(TRUTH_CSV) + "\n")
+            f.writelines(fmt % tuple(r) for r in self.data[: self.n].tolist())
 
 
 @dataclass

@@ -1,9 +1,10 @@
 """`crane sim PATH_FILE --out DIR`: the whole loop in one process, lockstep, fast as the CPU.
 
 The same service as `crane run` (chain, supervisor, HAL, telemetry) with the simulated clock
-and the in-process emulator, put at rest at the path file's start pose (``start:``; without
-one, the emulator's rest pose). Writes DIR/telemetry.csv (every tick) and DIR/summary.json,
-and prints a table.
+and the in-process emulator (``--plant``: a shipped plant by name or a plant file), put at rest
+at the path file's start pose (``start:``; without one, the emulator's rest pose). Writes
+DIR/telemetry.csv (every tick), DIR/truth.csv (the plant's ground truth every tick) and
+DIR/summary.json (which names the plant and its file), and prints a table.
 """
 
 from __future__ import annotations
@@ -17,11 +18,16 @@ from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError, Section
 from contracts.hal import HalError
-from runtime.apps.sim import MAX_SIM_S
+from io_drivers.sim import SimHal
+from plant_emulator.model import CraneEmulator
+from plant_emulator.params import load_emulator, plant_names, resolve_plant
+from runtime.apps.sim import MAX_SIM_S, TruthRecorder
 from runtime.core.chain import Chain, ControllerConfig, load_controller
 from runtime.core.paths import load_path
 from runtime.service.run_config import RunConfig
-from runtime.service.runtime_service import RuntimeService, positive_seconds
+from runtime.service.runtime_service import RuntimeService
+
+MAX_SETTLE_S = 60.0  # long enough for a residual-swing hold; a run is bounded by MAX_SIM_S
 
 
 def controller_file(name: str) -> Path:
@@ -47,30 +53,68 @@ def _finite(text: str) -> float:
     return v
 
 
+def settle_seconds(text: str) -> float:
+    """argparse type: the settle time, finite, 0 to MAX_SETTLE_S seconds."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not 0.0 <= v <= MAX_SETTLE_S:  # NaN fails this too
+        raise argparse.ArgumentTypeError(
+            f"expected seconds from 0 to {MAX_SETTLE_S:g}, got {text!r}"
+        )
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crane sim", description=__doc__.splitlines()[0])
     ap.add_argument("path", help="path YAML file")
     ap.add_argument("--out", required=True, help="folder for telemetry.csv and summary.json")
     ap.add_argument("--controller", default="path_p_ff", help="controller name or YAML file")
+    ap.add_argument(
+        "--plant",
+        default="nominal",
+        help=f"plant name ({', '.join(plant_names())}) or plant YAML file (default nominal)",
+    )
     ap.add_argument("--payload-mass", type=_finite, default=62.5, help="kg (default 62.5)")
     ap.add_argument("--wire-length", type=_finite, default=2.0, help="m (default 2.0)")
     ap.add_argument(
-        "--settle", type=positive_seconds, default=2.0, help="s simulated after the path ends"
+        "--settle",
+        type=settle_seconds,
+        default=2.0,
+        help=f"s simulated after the path ends, 0-{MAX_SETTLE_S:g} (default 2)",
     )
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     try:
-        cfg = load_controller(controller_file(args.controller))
-        spec = load_path(args.path, cfg.crane, path_axes(cfg))  # before the emulator is built
-        sim = {"payload_mass": args.payload_mass, "wire_length": args.wire_length}
-        if spec.start:
-            sim["pose"] = spec.start
-        hal = Section({"backend": "sim", "sim": sim}, "crane sim", "hal")
-        rc = RunConfig("crane sim", cfg, "sim", "simulated", hal, [], {})
+        plant = resolve_plant(args.plant)
+        params = load_emulator(plant)
+    except ConfigError as exc:
+        print(f"crane sim: --plant: {exc}", file=sys.stderr)
+        return 1
+    try:
         if not args.out.strip():
             raise ValueError("--out needs a folder name")
-        svc = RuntimeService(rc, Path(args.out), lockstep_telemetry=True, overwrite=True)
+        cfg = load_controller(controller_file(args.controller))
+        spec = load_path(args.path, cfg.crane, path_axes(cfg))  # before the emulator is built
+        emu = CraneEmulator(params)
+        emu.reset(
+            pose=spec.start or None, payload_mass=args.payload_mass, wire_length=args.wire_length
+        )
+        rc = RunConfig(
+            "crane sim",
+            cfg,
+            "sim",
+            "simulated",
+            Section({"backend": "sim"}, "crane sim", "hal"),
+            [],
+            {},
+        )
+        svc = RuntimeService(
+            rc, Path(args.out), lockstep_telemetry=True, overwrite=True, hal=SimHal(emu, plant)
+        )
+        truth = TruthRecorder(svc.hal, math.ceil(MAX_SIM_S / cfg.ts) + 1)
         svc.telemetry.start()
     except (ConfigError, HalError, ValueError) as exc:
         print(f"crane sim: {exc}", file=sys.stderr)
@@ -82,14 +126,15 @@ def main(argv: list[str] | None = None) -> int:
     show = not args.no_progress and sys.stderr.isatty()
     t0 = time.perf_counter()
 
-    def progress(k: int) -> None:
+    def on_tick(k: int) -> None:
+        truth.record(k)
         if show and k % 100 == 0:
             p = svc.loop.path.progress
             bar = int(40 * p)
             print(f"\r[{'#' * bar}{'.' * (40 - bar)}] {100 * p:5.1f} %", end="", file=sys.stderr)
 
     try:
-        why = svc.run(reply, settle_s=args.settle, max_s=MAX_SIM_S, on_tick=progress)
+        why = svc.run(reply, settle_s=args.settle, max_s=MAX_SIM_S, on_tick=on_tick)
     finally:
         svc.close()
     if show:
@@ -100,19 +145,24 @@ def main(argv: list[str] | None = None) -> int:
     summary = svc.summary()
     summary["path"] = spec.name
     summary["controller"] = cfg.name
+    summary["plant"] = svc.hal.plant
     summary["wall_s"] = time.perf_counter() - t0
     unfinished = why == "max_s"
-    try:
-        Path(args.out, "summary.json").write_text(json.dumps(summary, indent=2))
-    except OSError as exc:
-        print(f"crane sim: cannot write summary.json: {exc.strerror or exc}", file=sys.stderr)
-        return 1
+    for name, write in (
+        ("truth.csv", truth.write),
+        ("summary.json", lambda p: p.write_text(json.dumps(summary, indent=2))),
+    ):
+        try:
+            write(Path(args.out, name))
+        except OSError as exc:
+            print(f"crane sim: cannot write {name}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
     if args.json:
         print(json.dumps(summary))
     else:
         print(
-            f"path {spec.name!r} with {cfg.name}: {summary['duration_s']:.1f} s simulated "
-            f"in {summary['wall_s']:.1f} s"
+            f"path {spec.name!r} with {cfg.name} on plant {summary['plant']['name']}: "
+            f"{summary['duration_s']:.1f} s simulated in {summary['wall_s']:.1f} s"
         )
         print(f"{'actuator':<10}{'max |e|':>10}{'rms e':>10}{'peak |u|':>10}")
         for a, s in summary["actuators"].items():
