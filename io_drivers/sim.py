@@ -110,9 +110,13 @@ def from_config(sec: Section, ctx: HalContext) -> SimHal:
         params = load_emulator(plant)
     except ConfigError as exc:  # the plant file's own error, and which key led to it
         raise s.error("plant", f"the plant file is invalid: {exc}") from None
+    for a, v in (pose or {}).items():  # the pose against this plant's strokes, by its key
+        lim = params.crane.actuators[a]
+        if not lim.lower <= v <= lim.upper:
+            raise s.error("pose", f"{a} = {v:g} is outside [{lim.lower:g}, {lim.upper:g}]")
     emu = CraneEmulator(params)
     try:
         emu.reset(pose=pose, payload_mass=payload_mass, wire_length=wire_length, seed=seed)
-    except ValueError as exc:  # the pose, payload or wire against the plant: the message says
+    except ValueError as exc:  # payload or wire outside what the plant takes: the message says
         raise ConfigError(s.file, s.key, str(exc)) from None
     return SimHal(emu, plant)

@@ -4,7 +4,8 @@ Runs the plant on the runtime's fixed-period scheduler (absolute 10 ms deadlines
 monotonic clock), exchanging only CAN frames with the controller. After a stall of the host
 it runs the missed ticks back to back (``catch_up``), because the real crane does not pause
 either. On SIGINT/SIGTERM it writes the valve modules' counters (commands, rejected frames,
-command timeouts) and the scheduler's timing to ``--summary`` and exits.
+command timeouts), the plant's name and file and the scheduler's timing to ``--summary`` and
+exits.
 """
 
 from __future__ import annotations
@@ -30,8 +31,11 @@ def run_can_node(
     command_timeout_s: float,
     summary: str | None,
     max_seconds: float | None = None,
+    plant: dict | None = None,
 ) -> int:
-    """Serve the emulated devices until SIGINT/SIGTERM (or ``max_seconds`` of plant time)."""
+    """Serve the emulated devices until SIGINT/SIGTERM (or ``max_seconds`` of plant time).
+
+    ``plant`` (its name and file) goes into the summary; without it, the emulator's own."""
     try:
         bus = open_bus(interface, channel, **options)
     except HalError as exc:
@@ -55,12 +59,13 @@ def run_can_node(
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     max_ticks = None if max_seconds is None else math.ceil(max_seconds / tick_s - 1e-9)
-    print(f"emulator CAN devices on {interface}:{channel}", flush=True)
+    print(f"emulator CAN devices on {interface}:{channel} (plant {emu.params.plant})", flush=True)
     try:
         if not stopping[0]:
             sched.run(tick, max_ticks=max_ticks)
     finally:
         status = {
+            "plant": plant or {"name": emu.params.plant, "file": emu.params.file},
             "ticks": devices.k,
             # ticks that ended after the next deadline (each then caught up at once)
             "late_ticks": sched.timing.overruns,

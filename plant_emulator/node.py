@@ -17,13 +17,17 @@ Zenoh call, so ``stop()`` ends either mode within a poll interval.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import json
+import math
 import queue
 import signal
 import sys
 import threading
 import time
 from collections import deque
+from pathlib import Path
 
 import msgspec
 
@@ -376,16 +380,36 @@ def _padded(commands) -> list[float]:
     return cmds + list(NEUTRAL[len(cmds) :])
 
 
-def main(argv: list[str] | None = None) -> int:
-    import argparse
+def _number(lo: float):
+    """argparse type: a finite number >= ``lo``."""
 
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v >= lo):
+            raise argparse.ArgumentTypeError(f"expected a finite number >= {lo:g}, got {text!r}")
+        return v
+
+    return parse
+
+
+def main(argv: list[str] | None = None) -> int:
+    from config import ConfigError
     from config.bus import DEFAULT_ENDPOINT
-    from plant_emulator.params import DEFAULT_EMULATOR, load_emulator
+    from plant_emulator.params import load_emulator, plant_names, resolve_plant
 
     ap = argparse.ArgumentParser(
-        prog="crane emulator", description="HMF 2020K4 plant emulator node (Zenoh)"
+        prog="crane emulator", description="HMF 2020K4 plant emulator node (Zenoh or CAN)"
     )
-    ap.add_argument("--config", default=str(DEFAULT_EMULATOR), help="emulator YAML")
+    ap.add_argument(
+        "--plant",
+        default="nominal",
+        help=f"plant name ({', '.join(plant_names())}) or plant YAML file (default nominal)",
+    )
+    # the flag's old name, kept so existing command lines keep working
+    ap.add_argument("--config", dest="plant", help=argparse.SUPPRESS)
     ap.add_argument("--id", default="hmf1", help="crane id: keys are crane/<id>/emulator/...")
     ap.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     ap.add_argument(
@@ -396,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--connect", action="append", default=[], help="endpoint to connect to")
     ap.add_argument(
-        "--command-timeout", type=float, default=0.1, help="s without a command -> neutral"
+        "--command-timeout", type=_number(0.001), default=0.1, help="s without a command -> neutral"
     )
     ap.add_argument("--transport", choices=("zenoh", "can"), default="zenoh")
     ap.add_argument(
@@ -406,17 +430,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--can-option", action="append", default=[], help="KEY=VALUE python-can bus option"
     )
-    ap.add_argument("--summary", help="--transport can: write the valve counters here on exit")
+    ap.add_argument(
+        "--summary",
+        help="write the plant, tick counts and timing (CAN: the valve counters) here on exit",
+    )
     ap.add_argument(
         "--auth", help="YAML file with a Zenoh auth section (user, password_file, dictionary_file)"
     )
-    ap.add_argument("--payload-mass", type=float, default=None)
-    ap.add_argument("--wire-length", type=float, default=None)
+    ap.add_argument("--payload-mass", type=_number(0.0), default=None, help="kg")
+    ap.add_argument("--wire-length", type=_number(0.0), default=None, help="m")
     args = ap.parse_args(argv)
     listen = args.listen or ([] if args.connect else [DEFAULT_ENDPOINT])
+    try:
+        plant_file = resolve_plant(args.plant)
+        params = load_emulator(plant_file)
+    except ConfigError as exc:
+        print(f"crane emulator: --plant: {exc}", file=sys.stderr)
+        return 1
+    plant = {"name": params.plant, "file": str(plant_file.resolve())}
     extra = None
     if args.auth:
-        from config import ConfigError
         from config.bus import for_opener, load_zenoh_auth
 
         try:
@@ -426,8 +459,12 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         if not listen:  # a node that only connects cannot tell who it reached
             extra = for_opener(extra)
-    emu = CraneEmulator(load_emulator(args.config))
-    emu.reset(payload_mass=args.payload_mass, wire_length=args.wire_length)
+    emu = CraneEmulator(params)
+    try:
+        emu.reset(payload_mass=args.payload_mass, wire_length=args.wire_length)
+    except ValueError as exc:  # a payload or wire the plant does not take; the message says
+        print(f"crane emulator: {exc}", file=sys.stderr)
+        return 1
     if args.transport == "can":
         from plant_emulator.can_node import run_can_node
 
@@ -436,7 +473,13 @@ def main(argv: list[str] | None = None) -> int:
             name, _, value = item.partition("=")
             options[name] = int(value) if value.isdigit() else value
         return run_can_node(
-            emu, args.can_interface, args.can_channel, options, args.command_timeout, args.summary
+            emu,
+            args.can_interface,
+            args.can_channel,
+            options,
+            args.command_timeout,
+            args.summary,
+            plant=plant,
         )
     node = EmulatorNode(
         emu,
@@ -448,7 +491,8 @@ def main(argv: list[str] | None = None) -> int:
         zenoh_extra=extra,
     )
     print(
-        f"emulator node crane/{args.id}/emulator/* ({args.mode}) on {listen or args.connect}",
+        f"emulator node crane/{args.id}/emulator/* ({args.mode}, plant {plant['name']}) "
+        f"on {listen or args.connect}",
         flush=True,
     )
 
@@ -461,12 +505,29 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     node.run()
-    if node.timing is not None:
-        tm = node.timing
+    tm = node.timing
+    if tm is not None:
         with contextlib.suppress(OSError):  # the reader may have gone
             print(
                 f"emulator node stopped: {tm.ticks} ticks, {tm.overruns} late (overran the "
                 f"period), max lateness {tm.max_lateness_ns / 1e6:.1f} ms",
                 flush=True,
             )
+    if args.summary:
+        status = {
+            "plant": plant,
+            "mode": args.mode,
+            "ticks": node.emu.tick,
+            "command_timeouts": node.command_timeouts,
+            "bad_commands": node.bad_commands,
+            "internal_errors": node.internal_errors,
+        }
+        if tm is not None:
+            status["late_ticks"] = tm.overruns
+            status["timing"] = tm.summary()
+        try:
+            Path(args.summary).write_text(json.dumps(status, indent=2))
+        except OSError as exc:
+            print(f"crane emulator: cannot write {args.summary}: {exc}", file=sys.stderr)
+            return 1
     return 0

@@ -1,11 +1,12 @@
 """`crane hil`: the emulator and the runtime as separate processes, supervised.
 
 The emulator's command line follows from the run config's HAL section (CAN interface and
-channel, or the Zenoh endpoint). ``--netns`` first moves the whole run into a private network
-namespace holding only loopback, with the multicast route on lo (BUSES.md): the way to run
-udp_multicast CAN on a host without kernel CAN, and never on the host network. Ctrl-C stops
-both processes cleanly; the emulator's valve counters and the runtime's tracking summary are
-written to ``--out``.
+channel, or the Zenoh endpoint) and ``--plant``. ``--netns`` first moves the whole run into a
+private network namespace holding only loopback, with the multicast route on lo (BUSES.md):
+the way to run udp_multicast CAN on a host without kernel CAN, and never on the host network.
+Ctrl-C stops both processes cleanly; the emulator's summary (the plant's name and file, its
+ticks and, on CAN, the valve counters) and the runtime's tracking summary are written to
+``--out``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from config import ConfigError
 from config.bus import endpoints
+from plant_emulator.params import plant_names, resolve_plant
 from runtime.service.run_config import load_run_config
 
 NETNS_ENV = "CRANE_HIL_NETNS"
@@ -76,6 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--config", required=True, help="run config of the runtime (config/run/*.yaml)")
     ap.add_argument("--path", help="path file the runtime starts at once")
+    ap.add_argument(
+        "--plant",
+        default="nominal",
+        help=f"the emulator's plant: {', '.join(plant_names())} or a YAML file (default nominal)",
+    )
     ap.add_argument("--out", default="runs/hil", help="folder for emulator.json and run.json")
     ap.add_argument("--netns", action="store_true", help="run inside a private network namespace")
     ap.add_argument("--max-seconds", type=float, default=600.0)
@@ -88,14 +95,19 @@ def main(argv: list[str] | None = None) -> int:
     if os.environ.get(NETNS_ENV) == "1":
         _setup_loopback()
     try:
+        plant = resolve_plant(args.plant)
+    except ConfigError as exc:
+        print(f"crane hil: --plant: {exc}", file=sys.stderr)
+        return 1
+    try:
         rc = load_run_config(args.config)
-        emu_cmd = emulator_command(rc, args.emulator_arg)
+        emu_cmd = emulator_command(rc, ["--plant", str(plant.resolve()), *args.emulator_arg])
     except ConfigError as exc:
         print(f"crane hil: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    emu_cmd += ["--summary", str(out / "emulator.json")] if "--transport" in emu_cmd else []
+    emu_cmd += ["--summary", str(out / "emulator.json")]
     emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, text=True)
     banner = emu.stdout.readline()  # printed once the node is up
     if emu.poll() is not None:
@@ -120,9 +132,11 @@ def main(argv: list[str] | None = None) -> int:
             emu.kill()
     if (out / "emulator.json").exists():
         status = json.loads((out / "emulator.json").read_text())
-        timeouts = sum(v["timeouts"] for v in status["valves"].values())
-        print(
-            f"emulator: {status['ticks']} ticks, {status['late_ticks']} late, "
-            f"valve command timeouts {timeouts}"
-        )
+        line = f"emulator on plant {status['plant']['name']}: {status['ticks']} ticks"
+        if "late_ticks" in status:
+            line += f", {status['late_ticks']} late"
+        if "valves" in status:
+            timeouts = sum(v["timeouts"] for v in status["valves"].values())
+            line += f", valve command timeouts {timeouts}"
+        print(line)
     return rc_run
