@@ -1,33 +1,64 @@
-"""`make reproduce`: the seed's scenarios on the emulator, next to the seed's figures.
+"""`make reproduce`: the seed's scenarios on the emulator, both plants, beside the seed's figures.
 
-Each scenario runs the real chain against the same emulator every other test uses (lockstep,
-in process), prints the seed's figure, ours, and pass or fail against the "reproduced" column
-of TARGETS.md, and writes the table (results.json) and one plot per scenario (PNG) under
-runs/reproduce/. ``--survey N`` instead runs the anti-swing controllers on N seeded random
-paths, to show how much of a swing reduction is the path's and how much the controller's.
-A scenario's path and start pose are config/paths/reproduce_*.yaml; every run goes through
-the service on the sim HAL (runtime.apps.sim.simulate_path), as `crane sim` does.
+Each row (B1, B2, C1, C2) runs the real chain against the emulator (lockstep, in process) on
+each plant of config/emulator/ that TARGETS.md names (``nominal``, ``lab``; ``--plant NAME|FILE``
+runs one) and is judged against TARGETS.md's "what reproduced means" for that plant. The table
+goes to runs/reproduce/results.json and results.md, one plot per row (a column per plant) beside
+them. ``--survey N`` instead runs the anti-swing controllers on N seeded random paths;
+``--plants N`` runs the rows on N seeded random plant variants (plant_emulator.variants) and
+reports the spread of each figure (plants.json). A scenario's path and start pose are
+config/paths/reproduce_*.yaml; every run goes through the service on the sim HAL
+(runtime.apps.sim.simulate_path), as `crane sim` does. Rows run in parallel, one process per
+core (``--jobs``); ``evaluate(plant, row)`` is the unit of work: a plant mapping and a row in,
+figures out, nothing written.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import functools
 import json
 import math
+import multiprocessing
+import os
+import re
+import subprocess
 import sys
-import warnings
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from config import CONFIG_DIR, load_crane
+from config import CONFIG_DIR, ConfigError, load_crane
 from plant_emulator.model import CraneEmulator
-from plant_emulator.params import load_emulator
+from plant_emulator.params import (
+    EmulatorParams,
+    _plant_data,
+    load_emulator,
+    params_from_mapping,
+    resolve_plant,
+)
 from runtime.apps.sim import SimResult, simulate_path
 from runtime.core.chain import load_controller
 from runtime.core.paths import PathSpec, load_path
+from runtime.experiments.swing import (
+    HOLD_S,
+    RESIDUAL_WINDOW_S,
+    band_rms,
+    cut,
+    damping_from_decay,
+    forced_swing_floor,
+    head,
+    path_end_index,
+    removed_share,
+    residual_swing,
+    swing_angles,
+    swing_rms,
+)
 
 OUT = Path("runs/reproduce")
 AXES = ("slew", "main", "knuckle")
@@ -35,16 +66,46 @@ AXES = ("slew", "main", "knuckle")
 # for the forced-swing floor (the chain's other signals and the rest of the truth are not kept)
 SIGNALS = [f"{s}{a}" for a in AXES for s in ("path.x_ref_", "x_")]
 TRUTH = ("alpha_true", "beta_true", "tip_x", "tip_y", "slew_true")
+REFS = tuple(f"path.x_ref_{a}" for a in AXES)
+TIP = ("alpha_true", "beta_true", "tip_x", "tip_y", "slew_true")
+TS = 0.01
+PLANTS = ("nominal", "lab")  # TARGETS.md "Plants": every row on both
+JOBS = min(2, os.cpu_count() or 1)  # the dev VM's two cores
+MAX_VARIANTS = 100  # each variant runs every row: about 1 min of one core per variant
 
 
-@dataclasses.dataclass
-class Row:
-    scenario: str
-    seed: str
-    ours: str
-    passed: bool
+# ---- plants ---------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Plant:
+    """A plant to run a row on: its mapping (base merged), so a generated variant is one too."""
+
+    name: str
+    data: dict
+    origin: str  # names it in errors
+    path: Path  # where its relative crane file is found
+    kind: str  # whose TARGETS.md targets apply: "nominal" or "lab"
+    payload: float | None = None  # a variant's payload mass; None: each row's own
+
+    def params(self) -> EmulatorParams:
+        return params_from_mapping(copy.deepcopy(self.data), self.origin, self.path)
 
 
+def plant_of(name_or_file: str | Path) -> Plant:
+    """A plant by name (config/emulator/NAME.yaml) or file, validated now, before any row runs.
+    A plant that is, or stands on, lab.yaml is judged against the lab targets."""
+    path = resolve_plant(name_or_file)
+    data, origin = _plant_data(path)
+    params_from_mapping(copy.deepcopy(data), origin, path)
+    kind = "lab" if re.search(r"(^|[/\\( ])lab\.yaml\b", origin) else "nominal"
+    return Plant(path.stem, data, origin, path, kind)
+
+
+def payload_of(plant: Plant | None, scenario: float) -> float:
+    """The row's payload on this plant: the scenario's, or the variant's own."""
+    return scenario if plant is None or plant.payload is None else plant.payload
+
+
+# ---- one run ----------------------------------------------------------------------------------
 @functools.cache
 def scenario_path(name: str) -> PathSpec:
     """A scenario's path file (config/paths/NAME.yaml): its points and its start pose."""
@@ -78,15 +139,18 @@ def simulate(
     *,
     start: str,
     swing: bool = True,
+    plant: Plant | None = None,
 ):
-    """One lockstep run through the service on the sim HAL; ``mismatch`` scales emulator
-    cylinder parameters (name -> factors), ``overrides`` sets block parameters
-    ({block: {param: value}}) before the run, ``prepare(chain)``, if given, runs last before
-    the path starts (to load saved gains); ``start`` names the scenario path file whose start
-    pose the crane rests in first; ``swing``: record the payload swing and the tip (TRUTH)."""
+    """One lockstep run through the service on the sim HAL; ``plant`` (default: the nominal
+    plant file); ``mismatch`` scales emulator cylinder parameters (name -> factors),
+    ``overrides`` sets block parameters ({block: {param: value}}) before the run,
+    ``prepare(chain)``, if given, runs last before the path starts (to load saved gains);
+    ``start`` names the scenario path file whose start pose the crane rests in first;
+    ``hold_s``: how long the run goes on after the path's end; ``swing``: record the payload
+    swing and the tip (TRUTH)."""
     from io_drivers.sim import SimHal  # the sim backend, loaded only where it is chosen
 
-    params = load_emulator()
+    params = load_emulator() if plant is None else plant.params()
     for cyl, factors in (mismatch or {}).items():
         c = params.cylinder(cyl)
         for attr, f in factors.items():
@@ -126,34 +190,27 @@ def rms_after(res: SimResult, axis: str, fraction: float) -> float:
     return float(np.sqrt(np.mean(tail**2)))
 
 
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+# ---- B1, B2: adaptive feedforward (Paper B) ----------------------------------------------------
 # 50 back-and-forth strokes, about 2200 s: from zero the MIT states settle in about 1100 s
-# here (the seed: 400 s), so the last quarter is "after convergence" for both rules. 100
-# points are more than one path holds (MAX_POINTS): they run as paths back to back
+# on the nominal plant (the seed: 400 s), so the last quarter is "after convergence" for both
+# rules. 100 points are more than one path holds (MAX_POINTS): they run as paths back to back
 # (simulate_path), which gives the figures of one 100-point path to the digits printed.
 CYCLES = 50
 AFTER = 0.25
-# the seed's effect is -23 %: a pass needs a clear reduction, not a difference in the noise
-B1_MARGIN = 0.95
-
-
-def b1(cycles: int = CYCLES) -> Row:
-    pts = knuckle_cycles(cycles)
-    fixed, _, _ = simulate("path_p_ff", pts, start="reproduce_b", swing=False)
-    mit, chain, _ = simulate("adaptive_mit", pts, start="reproduce_b", swing=False)
-    f, m = rms_after(fixed, "knuckle", AFTER), rms_after(mit, "knuckle", AFTER)
-    z = chain.block("aff_knuckle").gains()
-    ideal = _knuckle_model()
-    _plot_errors(
-        "B1_error", "B1: knuckle position error, ideal model", {"fixed": fixed, "MIT": mit}
-    )
-    return Row(
-        "B1 adaptive FF (MIT), ideal model",
-        "1.6 mm vs 2.1 mm fixed (-23 %)",
-        f"{m * 1e3:.3f} mm vs {f * 1e3:.3f} mm fixed ({100 * (m / f - 1):+.1f} %); "
-        f"z+ {z['z_out']:.2f} ({100 * (z['z_out'] / ideal.kff_out - 1):+.1f} % of the ideal "
-        f"gain), z- {z['z_in']:.2f} ({100 * (z['z_in'] / ideal.kff_in - 1):+.1f} %)",
-        m < B1_MARGIN * f,
-    )
+B1_LAB_CUT = 0.20  # TARGETS.md B1 on the lab plant: >= 20 % lower than the fixed gain
+# on the nominal plant the fixed gain is already ideal: "not worse", read as at most 2 % above
+# it (the MIT states settle a little above the ideal gains, as the seed's do)
+B1_NOT_WORSE = 0.02
+B2_CUT = 0.70
+B2_RATIO_OFF = 0.05  # z-/z+ must differ from the model's area ratio by more than this
+# the valve delivers 20 % more flow and the piston area is 20 % smaller than the controller's
+# model (crane file kff = A / Qmax): the fixed gain overdrives, and the two directions are off
+# by different factors (out 0.8 / 1.2, in 1 / 1.2), so the ratio z- / z+ has to change
+B2_MISMATCH = {"knuckle": {"qmax": 1.2, "area_a": 0.8}}
 
 
 def _knuckle_model():
@@ -162,110 +219,105 @@ def _knuckle_model():
     return cfg.crane.actuators["knuckle"]
 
 
-# the valve delivers 20 % more flow and the piston area is 20 % smaller than the controller's
-# model (crane file kff = A / Qmax): the fixed gain overdrives, and the two directions are off
-# by different factors (out 0.8 / 1.2, in 1 / 1.2), so the ratio z- / z+ has to change
-B2_MISMATCH = {"knuckle": {"qmax": 1.2, "area_a": 0.8}}
+def _error_traces(runs: dict[str, SimResult]) -> dict:
+    """Knuckle error of each run, whole and over the last AFTER share (where the RMS is taken)."""
+    whole, tail = {}, {}
+    for label, r in runs.items():
+        e = (r["path.x_ref_knuckle"] - r["x_knuckle"]) * 1e3
+        k0 = int(len(e) * (1 - AFTER))
+        whole[label] = (0.0, e)
+        tail[label] = (k0 * TS, e[k0:])
+    return {"a: knuckle e = x_ref - x": whole, "b: the last quarter, where the RMS is taken": tail}
 
 
-def b2(cycles: int = CYCLES) -> Row:
-    pts = knuckle_cycles(cycles)
-    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH, start="reproduce_b", swing=False)
-    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH, start="reproduce_b", swing=False)
-    ss, _, _ = simulate("adaptive_sign_sign", pts, B2_MISMATCH, start="reproduce_b", swing=False)
+def b1_evaluate(plant: Plant | None, traces: bool, cycles: int | None = None) -> tuple[dict, dict]:
+    pts = knuckle_cycles(CYCLES if cycles is None else cycles)
+    kw = {"payload": payload_of(plant, 0.0), "start": "reproduce_b", "swing": False}
+    fixed, _, _ = simulate("path_p_ff", pts, plant=plant, **kw)
+    mit, chain, _ = simulate("adaptive_mit", pts, plant=plant, **kw)
+    f, m = rms_after(fixed, "knuckle", AFTER), rms_after(mit, "knuckle", AFTER)
+    z = chain.block("aff_knuckle").gains()
+    ideal = _knuckle_model()
+    figures = {
+        "fixed_mm": f * 1e3,
+        "mit_mm": m * 1e3,
+        "change_pct": 100 * (m / f - 1),
+        "z_out": z["z_out"],
+        "z_in": z["z_in"],
+        "z_out_vs_ideal_pct": 100 * (z["z_out"] / ideal.kff_out - 1),
+        "z_in_vs_ideal_pct": 100 * (z["z_in"] / ideal.kff_in - 1),
+    }
+    return figures, (_error_traces({"fixed": fixed, "MIT": mit}) if traces else {})
+
+
+def b1_target(kind: str) -> str:
+    if kind == "lab":
+        return (
+            f"RMS error after convergence >= {100 * B1_LAB_CUT:.0f} % lower than the fixed gain's"
+        )
+    return (
+        "the fixed gain is ideal here: RMS error after convergence not worse than its "
+        f"(at most +{100 * B1_NOT_WORSE:.0f} %)"
+    )
+
+
+def b1_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    m, f = fig["mit_mm"], fig["fixed_mm"]
+    ok = m <= (1 - B1_LAB_CUT) * f if kind == "lab" else m <= (1 + B1_NOT_WORSE) * f
+    text = (
+        f"MIT {m:.3f} vs fixed {f:.3f} mm ({fig['change_pct']:+.1f} %); "
+        f"z+ {fig['z_out']:.2f} ({fig['z_out_vs_ideal_pct']:+.1f} % of the ideal A/Qmax), "
+        f"z- {fig['z_in']:.2f} ({fig['z_in_vs_ideal_pct']:+.1f} %)"
+    )
+    return text, ok
+
+
+def b2_evaluate(plant: Plant | None, traces: bool, cycles: int | None = None) -> tuple[dict, dict]:
+    pts = knuckle_cycles(CYCLES if cycles is None else cycles)
+    kw = {"payload": payload_of(plant, 0.0), "start": "reproduce_b", "swing": False}
+    fixed, _, _ = simulate("path_p_ff", pts, B2_MISMATCH, plant=plant, **kw)
+    mit, chain, _ = simulate("adaptive_mit", pts, B2_MISMATCH, plant=plant, **kw)
+    ss, _, _ = simulate("adaptive_sign_sign", pts, B2_MISMATCH, plant=plant, **kw)
     f, m, s = (rms_after(r, "knuckle", AFTER) for r in (fixed, mit, ss))
     z = chain.block("aff_knuckle").gains()
     model = _knuckle_model()
     area_ratio = model.kff_in / model.kff_out  # the controller model's A_b / A_a
     ratio = z["z_in"] / z["z_out"]
-    _plot_errors(
-        "B2_error",
-        "B2: knuckle position error, model off by 20 %",
-        {"fixed": fixed, "MIT": mit, "sign-sign": ss},
+    figures = {
+        "fixed_mm": f * 1e3,
+        "mit_mm": m * 1e3,
+        "sign_sign_mm": s * 1e3,
+        "change_pct": 100 * (m / f - 1),
+        "sign_sign_change_pct": 100 * (s / f - 1),
+        "ratio": ratio,
+        "area_ratio": area_ratio,
+        "ratio_vs_area_pct": 100 * (ratio / area_ratio - 1),
+    }
+    series = _error_traces({"fixed": fixed, "MIT": mit, "sign-sign": ss}) if traces else {}
+    return figures, series
+
+
+def b2_target(kind: str) -> str:
+    return (
+        f"model 20 % off: RMS error >= {100 * B2_CUT:.0f} % lower than the fixed gain's; "
+        f"z-/z+ away from the area ratio (> {100 * B2_RATIO_OFF:.0f} %)"
     )
-    ok = m <= 0.3 * f and abs(ratio / area_ratio - 1) > 0.05
-    return Row(
-        "B2 adaptive FF, model off by 20 %",
-        "5.2 MIT / 5.3 sign-sign vs 24.9 mm fixed (-80 %)",
-        f"{m * 1e3:.2f} MIT / {s * 1e3:.2f} sign-sign vs {f * 1e3:.2f} mm fixed "
-        f"({100 * (m / f - 1):+.0f} %); "
-        f"z-/z+ {ratio:.3f} vs model area ratio {area_ratio:.3f}",
-        ok,
+
+
+def b2_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    ok = (
+        fig["mit_mm"] <= (1 - B2_CUT) * fig["fixed_mm"]
+        and abs(fig["ratio_vs_area_pct"]) > 100 * B2_RATIO_OFF
     )
+    text = (
+        f"{fig['mit_mm']:.2f} MIT / {fig['sign_sign_mm']:.2f} sign-sign vs "
+        f"{fig['fixed_mm']:.2f} mm fixed ({fig['change_pct']:+.0f} %); "
+        f"z-/z+ {fig['ratio']:.3f} vs model area ratio {fig['area_ratio']:.3f}"
+    )
+    return text, ok
 
 
-def swing_angles(res) -> tuple[np.ndarray, np.ndarray]:
-    return res["alpha_true"], res["beta_true"]
-
-
-def swing_rms(res) -> tuple[float, float]:
-    a, b = swing_angles(res)
-    return float(np.sqrt(np.mean(a**2))), float(np.sqrt(np.mean(b**2)))
-
-
-def forced_swing_floor(
-    res, zeta: float, wire_length: float, ts: float = 0.01
-) -> tuple[float, float]:
-    """RMS (alpha, beta) of a linear pendulum with damping ratio ``zeta`` hanging from the tip
-    as it moved in ``res``. Tip velocity feedback (Eq. 3.28-3.29) adds damping but leaves the
-    forced angle -a_tip/g of an accelerating tip, so this is what an anti-swing of that
-    damping can at best reach on the run's tip motion: the floor under the "-80 %" rows.
-    The pendulum swings in the world frame and is read in the slew frame, as the truths are
-    (alpha radial, beta tangential), so a slewing tip's centripetal pull shows in alpha.
-    ``res`` gives the columns tip_x, tip_y and slew_true by name (a SimResult).
-    """
-    tip = np.column_stack([res["tip_x"], res["tip_y"]])
-    slew = res["slew_true"]
-    acc = np.gradient(np.gradient(tip, ts, axis=0), ts, axis=0)
-    wn = math.sqrt(9.81 / wire_length)
-    theta, rate = np.zeros(2), np.zeros(2)
-    world = np.empty((len(acc), 2))
-    for k, a in enumerate(acc):  # semi-implicit Euler; theta[0] swings with world x, [1] with y
-        rate += ts * (-2 * zeta * wn * rate - wn * wn * theta - a / wire_length)
-        theta += ts * rate
-        world[k] = theta
-    c, s = np.cos(slew), np.sin(slew)
-    radial = c * world[:, 0] + s * world[:, 1]
-    tangential = -s * world[:, 0] + c * world[:, 1]
-    return float(np.sqrt(np.mean(radial**2))), float(np.sqrt(np.mean(tangential**2)))
-
-
-def removed_share(none: float, ours: float, floor: float) -> float:
-    """Share of the removable swing (what lies above the forced floor) the controller removed."""
-    return (none - ours) / (none - floor) if none > floor else math.nan
-
-
-def band_rms(x: np.ndarray, lo_hz: float, hi_hz: float, ts: float = 0.01) -> float:
-    """RMS of ``x`` in the band lo..hi Hz (zero-phase 4th-order Butterworth)."""
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(4, [lo_hz, hi_hz], btype="band", fs=1.0 / ts, output="sos")
-    return float(np.sqrt(np.mean(sosfiltfilt(sos, x) ** 2)))
-
-
-def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> float:
-    """Damping ratio of a released swing: least-squares fit of a damped sinusoid
-    A exp(-zeta wn t) sin(wn sqrt(1 - zeta^2) t + phi) over the first two pendulum periods."""
-    from scipy.optimize import OptimizeWarning, curve_fit
-
-    wn = math.sqrt(9.81 / wire_length)
-    n = round(2 * 2 * math.pi / wn / ts)
-    t = np.arange(min(n, len(alpha))) * ts
-    y = alpha[: len(t)]
-
-    def model(t, amp, zeta, phi):
-        z = min(max(zeta, 0.0), 0.99)
-        return amp * np.exp(-z * wn * t) * np.sin(wn * math.sqrt(1 - z * z) * t + phi)
-
-    with warnings.catch_warnings():  # a point estimate: its covariance is not used
-        warnings.simplefilter("ignore", OptimizeWarning)
-        (_amp, zeta, _phi), _ = curve_fit(
-            model, t, y, p0=(np.max(np.abs(y)), 0.2, 0.0), maxfev=20000
-        )
-    return float(min(max(zeta, 0.0), 0.99))
-
-
-# the scenario paths and their start poses: config/paths/reproduce_*.yaml
+# ---- C1, C2: anti-swing (Papers C, E) ----------------------------------------------------------
 def path_2d() -> list[list[float]]:
     return points_of("reproduce_c1")
 
@@ -274,29 +326,456 @@ def path_3d() -> list[list[float]]:
     return points_of("reproduce_c2")
 
 
+PAYLOAD = 62.5  # kg on a 2 m wire (Paper C/E)
+WIRE = 2.0
 ZETA_DESIGN = 5.0 / (2 * math.sqrt(2.0 * 9.81))  # Eq. 3.47 at ka 5 m/s, Lw 2 m
 # the band of the slew drive's oscillation (2.4 Hz here), well above the 0.35 Hz swing
 BETA_BAND_HZ = (1.0, 5.0)
+RESIDUAL_CUT = 0.90  # TARGETS.md C1, C2: residual swing after the path cut by >= 90 %
+REMOVED_SHARE = 0.90  # and >= 90 % of the swing above the forced-swing floor removed
+ZETA_TOL = 0.20
+KICK_NS = 6.0  # N s along x on the 62.5 kg payload; scaled with a variant's mass (same swing)
 
 
-def _plot(name: str, title: str, series: dict[str, tuple], ylabel: str) -> str:
-    """One figure of time series (label -> (values, axis title[, start time s])), written to
-    runs/reproduce; series with the same axis title share a panel."""
+def _swing_run(controller: str, points, plant: Plant | None, start: str) -> dict:
+    """One anti-swing scenario run held HOLD_S after the path: the path's part (its figures
+    and the forced-swing floor) and the residual swing of each angle after it."""
+    res = simulate(
+        controller,
+        points,
+        payload=payload_of(plant, PAYLOAD),
+        start=start,
+        hold_s=HOLD_S,
+        plant=plant,
+    )[0]
+    k = path_end_index(res, HOLD_S, TS, REFS)
+    alpha, beta = swing_angles(res)
+    return {
+        "res": res,
+        "path": head(res, k, TIP),
+        "end": k,
+        "residual": (residual_swing(alpha, k, TS), residual_swing(beta, k, TS)),
+    }
+
+
+def _hold_span(run: dict) -> tuple[float, float]:
+    """Where the residual swing is taken, in seconds of the run (shaded in the plots)."""
+    k = run["end"]
+    return ((k + round((HOLD_S - RESIDUAL_WINDOW_S) / TS)) * TS, (k + round(HOLD_S / TS)) * TS)
+
+
+def c1_evaluate(plant: Plant | None, traces: bool) -> tuple[dict, dict]:
+    """2D anti-swing (Paper C): residual and path swing on a main + knuckle path, the
+    closed-loop damping of a kicked payload against Eq. 3.47, and what a too-high ka does."""
+    none = _swing_run("no_anti_swing", path_2d(), plant, "reproduce_c1")
+    anti = _swing_run("anti_swing_2d", path_2d(), plant, "reproduce_c1")
+    a0, _ = swing_rms(none["path"])
+    a1, _ = swing_rms(anti["path"])
+    floor, _ = forced_swing_floor(none["path"], ZETA_DESIGN, WIRE)
+    r0, r1 = none["residual"][0], anti["residual"][0]
+    hold = [[start_of("reproduce_c1")[a] for a in AXES]]  # the kicked payload, crane held
+    pay = payload_of(plant, PAYLOAD)
+    zeta, late = {}, {}
+    for ka in (5.0, 30.0, 60.0):
+        res, _, _ = simulate(
+            "anti_swing_2d",
+            hold,
+            payload=pay,
+            impulse=(KICK_NS * pay / PAYLOAD, 0.0, 0.0),
+            hold_s=20.0,
+            overrides={"swing": {"ka": ka}},
+            start="reproduce_c1",
+            plant=plant,
+        )
+        alpha = swing_angles(res)[0]
+        k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
+        zeta[ka] = damping_from_decay(alpha[k0:], TS, WIRE)
+        late[ka] = _rms(alpha[-600:])  # the last 6 s: decayed, or not
+    figures = {
+        "residual_none_mrad": r0 * 1e3,
+        "residual_anti_mrad": r1 * 1e3,
+        "residual_cut_pct": 100 * cut(r0, r1),
+        "none_mrad": a0 * 1e3,
+        "anti_mrad": a1 * 1e3,
+        "change_pct": 100 * (a1 / a0 - 1),
+        "floor_mrad": floor * 1e3,
+        "floor_change_pct": 100 * (floor / a0 - 1),
+        "removed_pct": 100 * removed_share(a0, a1, floor),
+        "zeta": zeta[5.0],
+        "zeta_design": ZETA_DESIGN,
+        **{f"late_ka{ka:g}_mrad": v * 1e3 for ka, v in late.items()},
+    }
+    series = {}
+    if traces:
+        series = {
+            "alpha": {
+                "no anti-swing": (0.0, swing_angles(none["res"])[0] * 1e3),
+                "anti-swing ka 5": (0.0, swing_angles(anti["res"])[0] * 1e3),
+            },
+            "_spans": [_hold_span(none)],
+        }
+    return figures, series
+
+
+def c1_target(kind: str) -> str:
+    return (
+        f"residual swing (RMS, last {RESIDUAL_WINDOW_S:g} s of an {HOLD_S:g} s hold) cut "
+        f">= {100 * RESIDUAL_CUT:.0f} % vs no anti-swing; >= {100 * REMOVED_SHARE:.0f} % of the "
+        "swing above the forced-swing floor removed; "
+        f"zeta within {100 * ZETA_TOL:.0f} % of Eq. 3.47"
+    )
+
+
+def c1_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    ok = (
+        fig["residual_cut_pct"] >= 100 * RESIDUAL_CUT
+        and fig["removed_pct"] >= 100 * REMOVED_SHARE
+        and abs(fig["zeta"] / fig["zeta_design"] - 1) <= ZETA_TOL
+    )
+    text = (
+        f"residual alpha {fig['residual_none_mrad']:.2f} -> {fig['residual_anti_mrad']:.2f} mrad "
+        f"(cut {fig['residual_cut_pct']:.0f} %); over the path {fig['none_mrad']:.1f} -> "
+        f"{fig['anti_mrad']:.1f} mrad ({fig['change_pct']:+.0f} %; forced-swing floor "
+        f"{fig['floor_mrad']:.1f}, {fig['floor_change_pct']:+.0f} %; "
+        f"{fig['removed_pct']:.0f} % of the swing above it removed); "
+        f"zeta {fig['zeta']:.2f} vs Eq. 3.47 {fig['zeta_design']:.2f}; after 14 s of a kick: "
+        f"ka 5 {fig['late_ka5_mrad']:.1f}, ka 30 {fig['late_ka30_mrad']:.1f}, "
+        f"ka 60 {fig['late_ka60_mrad']:.1f} mrad"
+    )
+    return text, ok
+
+
+C2_RUNS = {"no_anti_swing": "none", "anti_swing_3d": "AS", "anti_swing_3d_pf": "AS+PF"}
+
+
+def c2_evaluate(plant: Plant | None, traces: bool) -> tuple[dict, dict]:
+    """3D anti-swing with slew pressure feedback (Paper E) on a 3-actuator path."""
+    runs = {n: _swing_run(n, path_3d(), plant, "reproduce_c2") for n in C2_RUNS}
+    sw = {n: swing_rms(r["path"]) for n, r in runs.items()}
+    floor = forced_swing_floor(runs["no_anti_swing"]["path"], ZETA_DESIGN, WIRE)
+    figures: dict[str, float] = {}
+    for i, angle in enumerate(("alpha", "beta")):
+        r0 = runs["no_anti_swing"]["residual"][i]
+        for n, short in (("anti_swing_3d", "as"), ("anti_swing_3d_pf", "pf")):
+            figures[f"{angle}_residual_{short}_mrad"] = runs[n]["residual"][i] * 1e3
+        figures[f"{angle}_residual_none_mrad"] = r0 * 1e3
+        figures[f"{angle}_residual_cut_pct"] = 100 * cut(
+            r0, runs["anti_swing_3d_pf"]["residual"][i]
+        )
+        n0, n1, n2 = (sw[n][i] for n in C2_RUNS)
+        figures.update(
+            {
+                f"{angle}_none_mrad": n0 * 1e3,
+                f"{angle}_as_mrad": n1 * 1e3,
+                f"{angle}_pf_mrad": n2 * 1e3,
+                f"{angle}_change_pct": 100 * (n2 / n0 - 1),
+                f"{angle}_floor_mrad": floor[i] * 1e3,
+                f"{angle}_floor_change_pct": 100 * (floor[i] / n0 - 1),
+                f"{angle}_removed_pct": 100 * removed_share(n0, n2, floor[i]),
+            }
+        )
+    # the slew-induced oscillation of beta: its content in the band of the slew drive
+    for n, short in (("anti_swing_3d", "as"), ("anti_swing_3d_pf", "pf")):
+        figures[f"beta_band_{short}_mrad"] = band_rms(runs[n]["path"]["beta_true"], *BETA_BAND_HZ)
+        figures[f"beta_band_{short}_mrad"] *= 1e3
+    for n, short in zip(C2_RUNS, ("none", "as", "pf"), strict=True):
+        res, k = runs[n]["res"], runs[n]["end"]
+        for a in AXES:  # over the path: mrad (slew), mm (the cylinders)
+            e = (res[f"path.x_ref_{a}"] - res[f"x_{a}"])[:k]
+            figures[f"error_{a}_{short}"] = _rms(e) * 1e3
+    series = {}
+    if traces:
+        series = {"_spans": [_hold_span(runs["no_anti_swing"])]}
+        for angle, i in (("alpha", 0), ("beta", 1)):
+            series[angle] = {
+                label: (0.0, swing_angles(runs[n]["res"])[i] * 1e3) for n, label in C2_RUNS.items()
+            }
+    return figures, series
+
+
+def c2_target(kind: str) -> str:
+    return (
+        f"alpha and beta each: residual swing after the path cut >= {100 * RESIDUAL_CUT:.0f} %, "
+        f">= {100 * REMOVED_SHARE:.0f} % of the swing above the forced-swing floor removed; "
+        "pressure feedback at least halves beta's 1-5 Hz (slew-drive) content"
+    )
+
+
+def c2_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    ok = fig["beta_band_pf_mrad"] <= 0.5 * fig["beta_band_as_mrad"]
+    for angle in ("alpha", "beta"):
+        ok = (
+            ok
+            and fig[f"{angle}_residual_cut_pct"] >= 100 * RESIDUAL_CUT
+            and fig[f"{angle}_removed_pct"] >= 100 * REMOVED_SHARE
+        )
+    parts = []
+    for angle in ("alpha", "beta"):
+        parts.append(
+            f"{angle}: residual {fig[f'{angle}_residual_none_mrad']:.2f} -> "
+            f"{fig[f'{angle}_residual_as_mrad']:.2f} (AS) -> "
+            f"{fig[f'{angle}_residual_pf_mrad']:.2f} mrad (AS+PF, cut "
+            f"{fig[f'{angle}_residual_cut_pct']:.0f} %); over the path "
+            f"{fig[f'{angle}_none_mrad']:.2f} -> {fig[f'{angle}_pf_mrad']:.2f} mrad "
+            f"({fig[f'{angle}_change_pct']:+.0f} %, floor {fig[f'{angle}_floor_mrad']:.2f}, "
+            f"{fig[f'{angle}_floor_change_pct']:+.0f} %; {fig[f'{angle}_removed_pct']:.0f} % "
+            "above it removed)"
+        )
+    cost = "; ".join(
+        f"{label}: es {fig[f'error_slew_{s}']:.2f} mrad em {fig[f'error_main_{s}']:.2f} "
+        f"ek {fig[f'error_knuckle_{s}']:.2f} mm"
+        for label, s in (("none", "none"), ("AS", "as"), ("AS+PF", "pf"))
+    )
+    text = (
+        "; ".join(parts)
+        + f"; beta {BETA_BAND_HZ[0]:g}-{BETA_BAND_HZ[1]:g} Hz {fig['beta_band_as_mrad']:.2f} (AS)"
+        f" -> {fig['beta_band_pf_mrad']:.2f} mrad (AS+PF); {cost}"
+    )
+    return text, ok
+
+
+# ---- the rows ---------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class RowSpec:
+    scenario: str
+    seed: str
+    evaluate: Callable[[Plant | None, bool], tuple[dict, dict]]  # -> figures, plot traces
+    target: Callable[[str], str]  # plant kind -> what "reproduced" means there
+    judge: Callable[[dict, str], tuple[str, bool]]  # figures, plant kind -> ours, passed
+    headline: tuple[str, ...]  # the figures the survey's table shows
+    plot_title: str = ""
+    ylabel: str = "mrad"
+    cost: float = 1.0  # relative run time: the long rows start first
+
+
+ROWS: dict[str, RowSpec] = {
+    "B1": RowSpec(
+        "B1 adaptive FF (MIT)",
+        "1.6 mm vs 2.1 mm fixed (-23 %)",
+        b1_evaluate,
+        b1_target,
+        b1_judge,
+        ("fixed_mm", "mit_mm", "change_pct"),
+        "B1: knuckle position error, fixed gain vs MIT",
+        "mm",
+        cost=4.0,
+    ),
+    "B2": RowSpec(
+        "B2 adaptive FF, model off by 20 %",
+        "5.2 MIT / 5.3 sign-sign vs 24.9 mm fixed (-80 %)",
+        b2_evaluate,
+        b2_target,
+        b2_judge,
+        ("fixed_mm", "mit_mm", "change_pct", "ratio_vs_area_pct"),
+        "B2: knuckle position error, model off by 20 %",
+        "mm",
+        cost=6.0,
+    ),
+    "C1": RowSpec(
+        "C1 2D anti-swing, ka 5 m/s, Lw 2 m",
+        "swing strongly reduced; unstable at high ka",
+        c1_evaluate,
+        c1_target,
+        c1_judge,
+        ("residual_cut_pct", "change_pct", "floor_change_pct", "removed_pct", "zeta"),
+        "C1: payload angle alpha on the 2D path (shaded: the residual-swing window)",
+        cost=1.0,
+    ),
+    "C2": RowSpec(
+        "C2 3D anti-swing + slew pressure fb",
+        "alpha 21.21 -> 2.52, beta 16.97 -> 1.47 mrad (-90 %)",
+        c2_evaluate,
+        c2_target,
+        c2_judge,
+        (
+            "alpha_residual_cut_pct",
+            "beta_residual_cut_pct",
+            "alpha_removed_pct",
+            "beta_removed_pct",
+            "beta_band_pf_mrad",
+        ),
+        "C2: swing angles, none / AS / AS+PF (shaded: the residual-swing window)",
+        cost=2.5,
+    ),
+}
+
+
+def _finite(figures: dict) -> dict:
+    """NaN (nothing to remove above the floor, no swing to cut) as None: valid JSON."""
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+        for k, v in figures.items()
+    }
+
+
+def evaluate(plant: Plant, row: str, traces: bool = False) -> dict:
+    """Row ``row`` on ``plant``: its figures (by name) and, with ``traces``, the series its plot
+    draws; or the error that ended it. Writes nothing and depends only on its arguments (and
+    the repository's config files), so any process can run it."""
+    try:
+        figures, series = ROWS[row].evaluate(plant, traces)
+    except Exception as exc:  # a plant the row cannot run on is a finding, not a crash
+        return {"error": f"{type(exc).__name__}: {exc}"}
+    return {"figures": _finite(figures), "traces": series}
+
+
+def run_tasks(
+    tasks: Sequence[tuple[Plant, str, bool]], jobs: int, progress: bool = True
+) -> list[dict]:
+    """evaluate() over ``tasks`` on ``jobs`` processes; results in the tasks' order. The costly
+    rows start first, so the processes finish close together."""
+    t0 = time.monotonic()
+    order = sorted(range(len(tasks)), key=lambda i: -ROWS[tasks[i][1]].cost)
+
+    def note(i: int, r: dict) -> None:
+        if progress:
+            plant, row, _ = tasks[i]
+            state = "error" if "error" in r else "done"
+            print(
+                f"  {row} on {plant.name}: {state} at {time.monotonic() - t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    results: list[dict] = [{} for _ in tasks]
+    if jobs <= 1 or len(tasks) <= 1:
+        for i in order:
+            results[i] = evaluate(*tasks[i])
+            note(i, results[i])
+        return results
+    # spawn: a fresh interpreter per worker (numba's compiled kernel comes from its cache)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+        futures = {pool.submit(evaluate, *tasks[i]): i for i in order}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            results[i] = fut.result()
+            note(i, results[i])
+    return results
+
+
+def judged(row: str, kind: str, result: dict) -> dict:
+    """One row's cell on one plant: target, our figure's text, pass or fail, the figures."""
+    spec = ROWS[row]
+    cell = {"target": spec.target(kind)}
+    if "error" in result:
+        return {**cell, "ours": f"did not run: {result['error']}", "passed": False, **result}
+    try:
+        ours, passed = spec.judge(result["figures"], kind)
+    except (TypeError, KeyError) as exc:  # a figure missing or None: nothing to judge
+        ours, passed = f"cannot judge: {type(exc).__name__} {exc}", False
+    return {**cell, "ours": ours, "passed": bool(passed), "figures": result["figures"]}
+
+
+# ---- the report -------------------------------------------------------------------------------
+def source_version() -> str | None:
+    """The commit the figures come from (+dirty when the tree differs), if this is a checkout."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head_ = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head_ + ("+dirty" if dirty else "")
+
+
+def build_report(rows: Sequence[str], plants: Sequence[Plant], results: dict) -> dict:
+    """The report's data: ``results[(row, plant name)]`` (evaluate's) judged per plant."""
+    return {
+        "commit": source_version(),
+        "plants": {p.name: {"file": p.origin, "targets": p.kind} for p in plants},
+        "rows": [
+            {
+                "row": row,
+                "scenario": ROWS[row].scenario,
+                "seed": ROWS[row].seed,
+                "plants": {p.name: judged(row, p.kind, results[(row, p.name)]) for p in plants},
+            }
+            for row in rows
+        ],
+    }
+
+
+def _verdict(cell: dict) -> str:
+    return "PASS" if cell["passed"] else "FAIL"
+
+
+def markdown_table(report: dict) -> str:
+    """The table side by side: per plant what we measured and pass or fail; one target column
+    where the plants share it."""
+    plants = list(report["plants"])
+    head_ = ["row", "the seed", "what reproduced means"]
+    for p in plants:
+        head_ += [p, ""]
+    lines = ["| " + " | ".join(head_) + " |", "|" + "---|" * len(head_)]
+    for r in report["rows"]:
+        cells = r["plants"]
+        targets = {cells[p]["target"] for p in plants}
+        target = (
+            targets.pop()
+            if len(targets) == 1
+            else "; ".join(f"{p}: {cells[p]['target']}" for p in plants)
+        )
+        line = [r["scenario"], r["seed"], target]
+        for p in plants:
+            line += [cells[p]["ours"], _verdict(cells[p])]
+        lines.append("| " + " | ".join(s.replace("|", "/") for s in line) + " |")
+    commit = report.get("commit") or "unknown"
+    files = "; ".join(f"{p}: {v['file']}" for p, v in report["plants"].items())
+    return "\n".join(lines) + f"\n\nFigures from commit {commit}. Plants: {files}.\n"
+
+
+def print_report(report: dict) -> None:
+    for r in report["rows"]:
+        print(f"{r['scenario']}  (the seed: {r['seed']})")
+        for p, cell in r["plants"].items():
+            print(f"  {p:<10} {_verdict(cell)}  {cell['ours']}")
+            print(f"  {'':<10}       target: {cell['target']}")
+    print(f"figures from commit {report.get('commit') or 'unknown'}")
+
+
+def _plot_grid(name: str, title: str, columns: dict[str, dict], ylabel: str) -> str:
+    """One figure: a column per plant (``columns[plant]``: panel -> label -> (start s, values),
+    and ``_spans``: time spans to shade), a row per panel; written to runs/reproduce/NAME.png."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = sorted({value[1] for value in series.values()})
-    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 3 * len(panels)), squeeze=False)
-    for label, (y, panel, *start) in series.items():
-        ax = axes[panels.index(panel), 0]
-        ax.plot((start[0] if start else 0.0) + np.arange(len(y)) * 0.01, y, label=label, lw=0.8)
-        ax.set_title(panel)
-        ax.set_ylabel(ylabel)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right")
-    axes[-1, 0].set_xlabel("time [s]")
+    panels = sorted({p for col in columns.values() for p in col if not p.startswith("_")})
+    fig, axes = plt.subplots(
+        len(panels),
+        len(columns),
+        figsize=(10 * len(columns) ** 0.5 + 2 * (len(columns) - 1), 3 * len(panels)),
+        squeeze=False,
+        sharey="row",
+    )
+    for j, (plant, col) in enumerate(columns.items()):
+        for i, panel in enumerate(panels):
+            ax = axes[i, j]
+            for label, (start, y) in col.get(panel, {}).items():
+                ax.plot(start + np.arange(len(y)) * TS, y, label=label, lw=0.8)
+            for t0, t1 in col.get("_spans", ()):
+                ax.axvspan(t0, t1, color="0.85", zorder=0)
+            ax.set_title(f"{plant}: {panel}" if plant else panel)
+            ax.grid(True, alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(ylabel)
+            if col.get(panel):
+                ax.legend(loc="upper right")
+        axes[-1, j].set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
@@ -306,108 +785,112 @@ def _plot(name: str, title: str, series: dict[str, tuple], ylabel: str) -> str:
     return str(path)
 
 
-def _plot_errors(name: str, title: str, runs: dict[str, SimResult]) -> str:
-    """Knuckle error of each run, whole and over the last AFTER share (where the RMS is taken)."""
-    series = {}
-    for label, r in runs.items():
-        e = (r["path.x_ref_knuckle"] - r["x_knuckle"]) * 1e3
-        k0 = int(len(e) * (1 - AFTER))
-        series[label] = (e, "a: knuckle e = x_ref - x")
-        series[f"{label} "] = (e[k0:], "b: the last quarter, where the RMS is taken", k0 * 0.01)
-    return _plot(name, title, series, "mm")
+def _plot(name: str, title: str, series: dict[str, tuple], ylabel: str) -> str:
+    """One figure of time series (label -> (values, panel title[, start time s]))."""
+    col: dict[str, dict] = {}
+    for label, (y, panel, *start) in series.items():
+        col.setdefault(panel, {})[label] = (start[0] if start else 0.0, y)
+    return _plot_grid(name, title, {"": col}, ylabel)
 
 
-def c1() -> Row:
-    """2D anti-swing (Paper C): swing reduction on a main + knuckle path, the closed-loop
-    damping of a kicked payload against Eq. 3.47, and what a too-high ka does."""
-    none, _, _ = simulate("no_anti_swing", path_2d(), payload=62.5, start="reproduce_c1")
-    anti, _, _ = simulate("anti_swing_2d", path_2d(), payload=62.5, start="reproduce_c1")
-    a0, _ = swing_rms(none)
-    a1, _ = swing_rms(anti)
-    floor, _ = forced_swing_floor(none, ZETA_DESIGN, 2.0)
-    hold = [[start_of("reproduce_c1")[a] for a in AXES]]  # the kicked payload, crane held
-    zeta, late = {}, {}
-    for ka in (5.0, 30.0, 60.0):
-        res, _, _ = simulate(
-            "anti_swing_2d",
-            hold,
-            payload=62.5,
-            impulse=(6.0, 0.0, 0.0),
-            hold_s=20.0,
-            overrides={"swing": {"ka": ka}},
-            start="reproduce_c1",
-        )
-        alpha = swing_angles(res)[0]
-        k0 = int(np.argmax(np.abs(alpha[:150])))  # the first swing peak after the kick
-        zeta[ka] = damping_from_decay(alpha[k0:], 0.01, 2.0)
-        late[ka] = float(np.sqrt(np.mean(alpha[-600:] ** 2)))  # the last 6 s: decayed, or not
-    ok = a1 <= 0.2 * a0 and abs(zeta[5.0] / ZETA_DESIGN - 1) <= 0.2
-    high = ", ".join(f"ka {k:g}: rms after 14 s {v * 1e3:.1f} mrad" for k, v in late.items())
-    _plot(
-        "C1_alpha",
-        "C1: payload angle alpha on the 2D path",
-        {
-            "no anti-swing": (swing_angles(none)[0] * 1e3, "alpha"),
-            "anti-swing ka 5": (swing_angles(anti)[0] * 1e3, "alpha"),
-        },
-        "mrad",
-    )
-    return Row(
-        "C1 2D anti-swing, ka 5 m/s, Lw 2 m",
-        "swing strongly reduced; unstable at high ka",
-        f"rms alpha {a0 * 1e3:.1f} -> {a1 * 1e3:.1f} mrad ({100 * (a1 / a0 - 1):+.0f} %; "
-        f"forced-swing floor {floor * 1e3:.1f}, {100 * (floor / a0 - 1):+.0f} %; "
-        f"{100 * removed_share(a0, a1, floor):.0f} % of the swing above it removed); "
-        f"zeta {zeta[5.0]:.2f} vs Eq. 3.47 {ZETA_DESIGN:.2f}; {high}",
-        ok,
-    )
+def plot_row(row: str, traces: dict[str, dict]) -> str | None:
+    """The row's figure, a column per plant that gave traces (``traces[plant]``)."""
+    columns = {p: t for p, t in traces.items() if t}
+    if not columns:
+        return None
+    spec = ROWS[row]
+    return _plot_grid(row, spec.plot_title or spec.scenario, columns, spec.ylabel)
 
 
-def c2() -> Row:
-    """3D anti-swing with slew pressure feedback (Paper E) on a 3-actuator path."""
-    names = ("no_anti_swing", "anti_swing_3d", "anti_swing_3d_pf")
-    runs = {n: simulate(n, path_3d(), payload=62.5, start="reproduce_c2")[0] for n in names}
-    sw = {n: swing_rms(r) for n, r in runs.items()}
-    (a0, b0), (a1, b1_), (a2, b2_) = (sw[n] for n in names)
-    fa, fb = forced_swing_floor(runs["no_anti_swing"], ZETA_DESIGN, 2.0)
-    # the slew-induced oscillation of beta: its content in the band of the slew drive
-    osc = {n: band_rms(swing_angles(r)[1], *BETA_BAND_HZ) for n, r in runs.items()}
-    err = {
-        n: {a: rms_after(r, a, 1.0) for a in ("slew", "main", "knuckle")} for n, r in runs.items()
+# ---- the plant survey (--plants N) -------------------------------------------------------------
+def plant_survey(n: int, seed: int, rows: Sequence[str], base: Plant, jobs: int) -> dict:
+    """Every row on ``n`` seeded random variants of ``base`` (plant_emulator.variants), each
+    judged against the base plant's targets; the spread (min, median, max) of each figure."""
+    from plant_emulator.variants import RANGES, make_variants
+
+    variants = make_variants(n, seed, base.path)
+    plants = [
+        Plant(v.name, v.data, v.origin, v.path, base.kind, payload=v.payload_mass) for v in variants
+    ]
+    tasks = [(p, row, False) for p in plants for row in rows]
+    results = dict(zip(((t[1], t[0].name) for t in tasks), run_tasks(tasks, jobs), strict=True))
+    out_variants = []
+    for v, p in zip(variants, plants, strict=True):
+        cells = {row: judged(row, p.kind, results[(row, p.name)]) for row in rows}
+        out_variants.append({"name": p.name, "drawn": v.drawn, "rows": cells})
+    return {
+        "commit": source_version(),
+        "base": base.origin,
+        "targets": base.kind,
+        "seed": seed,
+        "n": n,
+        "ranges": {k: {"range": list(r["range"]), "draw": r["draw"]} for k, r in RANGES.items()},
+        "spread": spread(out_variants, rows),
+        "variants": out_variants,
     }
-    pf_removes = osc["anti_swing_3d_pf"] <= 0.5 * osc["anti_swing_3d"]
-    ok = a2 <= 0.15 * a0 and b2_ <= 0.15 * b0 and pf_removes
-    label = {"no_anti_swing": "none", "anti_swing_3d": "AS", "anti_swing_3d_pf": "AS+PF"}
-    cost = "; ".join(
-        f"{label[n]}: es {e['slew'] * 1e3:.2f} mrad "
-        f"em {e['main'] * 1e3:.2f} ek {e['knuckle'] * 1e3:.2f} mm"
-        for n, e in err.items()
+
+
+def spread(variants: Sequence[dict], rows: Sequence[str]) -> dict:
+    """Per row: how many variants passed, and min / median / max of each figure over the
+    variants that gave it (a variant whose row did not run counts as not passed)."""
+    out = {}
+    for row in rows:
+        cells = [v["rows"][row] for v in variants]
+        names: list[str] = []
+        for c in cells:
+            names += [k for k in c.get("figures", {}) if k not in names]
+        figs = {}
+        for k in names:
+            vals = [c["figures"][k] for c in cells if c.get("figures", {}).get(k) is not None]
+            if vals:
+                figs[k] = {
+                    "min": float(np.min(vals)),
+                    "median": float(np.median(vals)),
+                    "max": float(np.max(vals)),
+                    "n": len(vals),
+                }
+        out[row] = {
+            "passed": sum(c["passed"] for c in cells),
+            "of": len(cells),
+            "errors": sum("error" in c for c in cells),
+            "figures": figs,
+        }
+    return out
+
+
+def ranges_text() -> str:
+    from plant_emulator.variants import RANGES
+
+    return "; ".join(
+        f"{k} {r['range'][0]:g}..{r['range'][1]:g} ({r['draw']})" for k, r in RANGES.items()
     )
-    series = {}
-    for n, r in runs.items():
-        a, b = swing_angles(r)
-        series[f"{label[n]} alpha"] = (a * 1e3, "alpha")
-        series[f"{label[n]} beta"] = (b * 1e3, "beta")
-    _plot("C2_swing", "C2: swing angles, none / AS / AS+PF", series, "mrad")
-    return Row(
-        "C2 3D anti-swing + slew pressure fb",
-        "alpha 21.21 -> 2.52, beta 16.97 -> 1.47 mrad (-90 %)",
-        f"alpha {a0 * 1e3:.2f} -> {a1 * 1e3:.2f} (AS) -> {a2 * 1e3:.2f} (AS+PF) "
-        f"({100 * (a2 / a0 - 1):+.0f} %), "
-        f"beta {b0 * 1e3:.2f} -> {b1_ * 1e3:.2f} -> {b2_ * 1e3:.2f} mrad "
-        f"({100 * (b2_ / b0 - 1):+.0f} %); forced-swing floor alpha {fa * 1e3:.2f} "
-        f"({100 * (fa / a0 - 1):+.0f} %), beta {fb * 1e3:.2f} ({100 * (fb / b0 - 1):+.0f} %); "
-        f"swing above the floor removed: alpha {100 * removed_share(a0, a2, fa):.0f} %, "
-        f"beta {100 * removed_share(b0, b2_, fb):.0f} %; "
-        f"beta {BETA_BAND_HZ[0]:g}-{BETA_BAND_HZ[1]:g} Hz "
-        f"{osc['anti_swing_3d'] * 1e3:.2f} (AS) -> {osc['anti_swing_3d_pf'] * 1e3:.2f} mrad "
-        f"(AS+PF); {cost}",
-        ok,
+
+
+def print_plant_survey(data: dict) -> None:
+    print(
+        f"{data['n']} plant variants of {data['base']}, seed {data['seed']}, judged against the "
+        f"{data['targets']} targets\nranges: {ranges_text()}"
     )
+    print(f"{'row':<4} {'figure':<24} {'min':>9} {'median':>9} {'max':>9}   passed")
+    for row, s in data["spread"].items():
+        first = True
+        for k in ROWS[row].headline:
+            if k not in s["figures"]:
+                continue
+            f = s["figures"][k]
+            tail = f"{s['passed']}/{s['of']}" + (
+                f" ({s['errors']} did not run)" if s["errors"] else ""
+            )
+            print(
+                f"{row if first else '':<4} {k:<24} {f['min']:>9.3g} {f['median']:>9.3g} "
+                f"{f['max']:>9.3g}   {tail if first else ''}"
+            )
+            first = False
+        if first:
+            print(f"{row:<4} {'(no figures)':<24} {'':>29}   {s['passed']}/{s['of']}")
 
 
-SCENARIOS = {"B1": b1, "B2": b2, "C1": c1, "C2": c2}
-
+# ---- the path survey (--survey N) --------------------------------------------------------------
 # the workspace the random paths sample (the knuckle kept off its stretched-out singularity)
 SURVEY_RANGES = {"slew": (-1.5, 1.5), "main": (1.30, 1.60), "knuckle": (1.45, 1.80)}
 
@@ -425,7 +908,7 @@ def random_path(rng: np.random.Generator, planar: bool) -> list[list[float]]:
     return [*pts, [home[a] for a in AXES]]
 
 
-def survey(n: int, seed: int) -> list[dict]:
+def survey(n: int, seed: int, plant: Plant | None = None) -> list[dict]:
     """The C1 and C2 controllers on ``n`` seeded random paths each: how far the reduction and
     the forced-swing floor move with the path, i.e. how much a "-80 %" row says about the
     controller and how much about the path it was measured on."""
@@ -435,9 +918,9 @@ def survey(n: int, seed: int) -> list[dict]:
         for _ in range(n):
             pts = random_path(rng, planar)
             home = "reproduce_c1" if planar else "reproduce_c2"  # the start the path returns to
-            none = simulate("no_anti_swing", pts, payload=62.5, start=home)[0]
-            ours = simulate(controller, pts, payload=62.5, start=home)[0]
-            floor = forced_swing_floor(none, ZETA_DESIGN, 2.0)
+            none = simulate("no_anti_swing", pts, payload=PAYLOAD, start=home, plant=plant)[0]
+            ours = simulate(controller, pts, payload=PAYLOAD, start=home, plant=plant)[0]
+            floor = forced_swing_floor(none, ZETA_DESIGN, WIRE)
             rms0, rms1 = swing_rms(none), swing_rms(ours)
             row = {"controller": controller, "points": pts, "duration_s": round(none.t[-1], 1)}
             for i, angle in enumerate(("alpha", "beta")[: 1 if planar else 2]):
@@ -476,45 +959,92 @@ def print_survey(rows: list[dict]) -> None:
                 )
 
 
+# ---- the command ------------------------------------------------------------------------------
+def _write(name: str, text: str) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / name).write_text(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="crane reproduce", description=__doc__.splitlines()[0])
-    ap.add_argument("scenarios", nargs="*", help=f"subset of {', '.join(SCENARIOS)}")
+    ap.add_argument("scenarios", nargs="*", help=f"subset of {', '.join(ROWS)}")
     ap.add_argument("--json", action="store_true")
     ap.add_argument(
+        "--plant",
+        metavar="NAME|FILE",
+        help=f"run on this plant only (default: {' and '.join(PLANTS)}; with --plants: the "
+        "base of the variants, default nominal)",
+    )
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument(
         "--survey",
         type=int,
         metavar="N",
         help="instead: the C1 and C2 controllers on N seeded random paths each (survey.json)",
     )
-    ap.add_argument("--seed", type=int, default=1, help="the survey's random seed (default 1)")
+    mode.add_argument(
+        "--plants",
+        type=int,
+        metavar="N",
+        help=f"instead: the rows on N seeded random plant variants, 1..{MAX_VARIANTS} "
+        "(plants.json)",
+    )
+    ap.add_argument("--seed", type=int, default=1, help="the surveys' random seed (default 1)")
+    ap.add_argument(
+        "--jobs", type=int, default=JOBS, help=f"processes to run rows on (default {JOBS})"
+    )
     args = ap.parse_args(argv)
+
+    def refuse(message: str) -> int:
+        print(f"crane reproduce: {message}", file=sys.stderr)
+        return 2
+
+    if args.survey is not None and args.survey < 1:
+        return refuse(f"--survey needs N >= 1, got {args.survey}")
+    if args.plants is not None and not 1 <= args.plants <= MAX_VARIANTS:
+        return refuse(
+            f"--plants needs 1 <= N <= {MAX_VARIANTS}, got {args.plants} (each variant runs "
+            "every row asked for: about a minute of one core per variant for all four)"
+        )
+    if args.jobs < 1:
+        return refuse(f"--jobs needs J >= 1, got {args.jobs}")
+    names = args.scenarios or list(ROWS)
+    unknown = [n for n in names if n not in ROWS]
+    if unknown:
+        return refuse(f"unknown scenario {unknown} (known: {', '.join(ROWS)})")
+    try:
+        plants = [plant_of(p) for p in ([args.plant] if args.plant else PLANTS)]
+    except ConfigError as exc:
+        return refuse(str(exc))
+
     if args.survey is not None:
-        if args.survey < 1:
-            print(f"crane reproduce: --survey needs N >= 1, got {args.survey}", file=sys.stderr)
-            return 2
-        rows = survey(args.survey, args.seed)
+        rows = survey(args.survey, args.seed, plants[0] if args.plant else None)
         if args.json:
             print(json.dumps(rows, indent=2))
         else:
             print_survey(rows)
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "survey.json").write_text(json.dumps(rows, indent=2))
+        _write("survey.json", json.dumps(rows, indent=2))
         return 0
-    names = args.scenarios or list(SCENARIOS)
-    unknown = [n for n in names if n not in SCENARIOS]
-    if unknown:
-        print(
-            f"crane reproduce: unknown scenario {unknown} (known: {', '.join(SCENARIOS)})",
-            file=sys.stderr,
-        )
-        return 2
-    rows = [SCENARIOS[n]() for n in names]
+    if args.plants is not None:
+        base = plants[0] if args.plant else plant_of("nominal")
+        data = plant_survey(args.plants, args.seed, names, base, args.jobs)
+        if args.json:
+            print(json.dumps(data, indent=2))
+        else:
+            print_plant_survey(data)
+        _write("plants.json", json.dumps(data, indent=2))
+        return 0
+
+    tasks = [(p, row, True) for row in names for p in plants]
+    out = run_tasks(tasks, args.jobs)
+    results = {(row, p.name): r for (p, row, _), r in zip(tasks, out, strict=True)}
+    for row in names:
+        plot_row(row, {p.name: results[(row, p.name)].get("traces", {}) for p in plants})
+    report = build_report(names, plants, results)
     if args.json:
-        print(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
+        print(json.dumps(report, indent=2))
     else:
-        print(f"{'scenario':<36} {'the seed':<48} {'ours':<70} result")
-        for r in rows:
-            print(f"{r.scenario:<36} {r.seed:<48} {r.ours:<70} {'PASS' if r.passed else 'FAIL'}")
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "results.json").write_text(json.dumps([dataclasses.asdict(r) for r in rows], indent=2))
-    return 0 if all(r.passed for r in rows) else 1
+        print_report(report)
+    _write("results.json", json.dumps(report, indent=2))
+    _write("results.md", markdown_table(report))
+    return 0 if all(c["passed"] for r in report["rows"] for c in r["plants"].values()) else 1
