@@ -409,6 +409,9 @@ def load_crane(path: str | Path = DEFAULT_CRANE) -> CraneConfig:
             geo.section("knuckle_linkage"), actuators["knuckle"], polys.numbers("knuckle", 10)
         ),
         slew_pinion_radius=geo.number("slew_pinion_radius", lo=0.0, lo_open=True),
+        slew_range=(actuators["slew"].lower, actuators["slew"].upper)
+        if "slew" in actuators
+        else None,
     )
     pg = root.section("path_generator") if root.has("path_generator") else Section({}, path)
     return CraneConfig(

@@ -3,14 +3,52 @@
 Joint space: slew angle theta_s, main angle theta_m, knuckle angle theta_k (rad), telescope
 extension x_t (m). Actuator space: theta_s, main cylinder length x_m, knuckle cylinder length x_k,
 x_t. All lengths come from a ``CraneGeometry`` built from config, never from constants here.
+
+The inverse (tip position to joint angles at a given x_t) returns only poses within the strokes.
+A tip has up to four: in front of or behind the slew axis, times elbow-up or elbow-down (the
+two roots of Eq. 2.36, either side of ``elbow_angle``). The knuckle stroke reaches past the
+stretched-out line, so for about 18 % of the poses over the strokes both elbows are within
+them and the position alone cannot say which is meant: pass ``near`` (the current pose), or
+get elbow-up, the seed's choice (Eq. 2.37). A tip no pose within the strokes reaches raises
+``Unreachable`` naming the stroke and the excess.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+
+ANGLE_TOL = 1e-9  # rad: a solved angle this close beyond a stroke end is taken as the end
+
+
+class Unreachable(ValueError):
+    """No pose within the strokes puts the tip there; the message says which stroke and by how
+    much (or that the point is beyond the booms' reach)."""
+
+
+def _within(value: float, lo: float, hi: float, what: str, stroke: str) -> tuple[float, str]:
+    """(value clamped to [lo, hi], "") within ANGLE_TOL of the range, else (value, why not)."""
+    if value < lo - ANGLE_TOL:
+        return (
+            value,
+            f"{what} {value:.4g} rad is {lo - value:.3g} rad below the {stroke} ({lo:.4g})",
+        )
+    if value > hi + ANGLE_TOL:
+        return (
+            value,
+            f"{what} {value:.4g} rad is {value - hi:.3g} rad above the {stroke} ({hi:.4g})",
+        )
+    return min(max(value, lo), hi), ""
+
+
+def _nearest(solutions: list, near: tuple[float, ...] | None) -> tuple[float, ...]:
+    """The first solution, or the one nearest ``near`` (sum of squared angle differences)."""
+    if near is None:
+        return solutions[0]
+    return min(solutions, key=lambda q: sum((a - b) ** 2 for a, b in zip(q, near, strict=True)))
 
 
 @dataclass(frozen=True)
@@ -104,14 +142,27 @@ class Linkage:
         """Cylinder-rate factor dx/dtheta, Eq. 2.69; x_dot = theta_dagger * theta_dot (2.70)."""
         return 1.0 / self.dtheta_dx(x)
 
-    @property
+    @cached_property  # computed once (the linkage is frozen); the inverse checks it per call
     def theta_range(self) -> tuple[float, float]:
+        """Joint angles at the two ends of the stroke (theta rises with x)."""
         return self.theta(self.x_min), self.theta(self.x_max)
+
+    def within(self, theta: float, name: str) -> tuple[float, str]:
+        """(theta clamped to the stroke's angles, "") or (theta, why it is outside: by how many
+        rad, and about how many mm of cylinder by the linkage's rate at that end)."""
+        lo, hi = self.theta_range
+        clamped, why = _within(theta, lo, hi, f"{name} angle", f"{name} stroke")
+        if why:
+            x_end = self.x_max if theta > hi else self.x_min
+            beyond = abs(theta - (hi if theta > hi else lo)) * self.theta_dagger(x_end)
+            why += f", about {beyond * 1e3:.0f} mm of cylinder beyond its {x_end:.4g} m end"
+        return clamped, why
 
 
 @dataclass(frozen=True)
 class CraneGeometry:
-    """DH lengths of Table 2.1 (planar naming; Table 2.6 uses the same numbers) and linkages."""
+    """DH lengths of Table 2.1 (planar naming; Table 2.6 uses the same numbers), linkages (with
+    their strokes) and the slew stroke the 3D inverse keeps to."""
 
     l1: float
     l2: float
@@ -122,6 +173,7 @@ class CraneGeometry:
     main: Linkage
     knuckle: Linkage
     slew_pinion_radius: float
+    slew_range: tuple[float, float] | None = None  # rad; None: the inverse does not check it
 
     # ---- forward kinematics ----
     def forward_planar(self, th_m: float, th_k: float, x_t: float = 0.0) -> tuple[float, float]:
@@ -140,39 +192,133 @@ class CraneGeometry:
         return math.cos(th_s) * r, math.sin(th_s) * r, z
 
     # ---- inverse kinematics ----
-    def inverse_planar(self, x_tip: float, z_tip: float, x_t: float = 0.0) -> tuple[float, float]:
-        """(theta_m, theta_k) for a tip position at fixed x_t, elbow-up: Eq. 2.30-2.46.
+    def elbow_angle(self, x_t: float = 0.0) -> float:
+        """atan2(B, A) of Eq. 2.33-2.34: the knuckle angle at which the knuckle boom is in line
+        with the main boom (where ``planar_determinant`` is zero). The two solutions of Eq.
+        2.36 lie either side of it: elbow-up below (the seed's choice, Eq. 2.37), elbow-down
+        above. The knuckle stroke reaches above it (0.31 rad against 0.04-0.05 rad)."""
+        a = 2 * (self.l3 * self.l5 - self.l4 * self.l6 + self.l3 * x_t)  # 2.33
+        b = 2 * (self.l3 * self.l6 + self.l4 * self.l5 + self.l4 * x_t)  # 2.34
+        return math.atan2(b, a)
 
-        Raises ValueError when the point is out of reach for this telescope length.
+    def planar_solutions(
+        self, x_tip: float, z_tip: float, x_t: float = 0.0
+    ) -> list[tuple[float, float]]:
+        """Every (theta_m, theta_k) within the main and knuckle strokes that puts the tip at
+        (x_tip, z_tip) for this x_t, elbow-up first: none, one or two. Eq. 2.30-2.46.
+
+        Raises ``Unreachable`` with the reason when there is none.
+        """
+        solutions, reasons = self._planar_candidates(x_tip, z_tip, x_t)
+        if not solutions:
+            raise Unreachable(
+                f"tip ({x_tip:.6g}, {z_tip:.6g}) m at x_t={x_t:.6g} m is out of reach within "
+                f"the strokes: {'; '.join(reasons)}"
+            )
+        return solutions
+
+    def inverse_planar(
+        self,
+        x_tip: float,
+        z_tip: float,
+        x_t: float = 0.0,
+        near: tuple[float, float] | None = None,
+    ) -> tuple[float, float]:
+        """(theta_m, theta_k) for a tip position at fixed x_t, Eq. 2.30-2.46.
+
+        Of the solutions within the strokes (``planar_solutions``), the one nearest ``near``
+        (a (theta_m, theta_k) pose, e.g. the current one), else elbow-up when the strokes
+        allow it (the seed's Eq. 2.37) and elbow-down when only that is within them. Both are
+        often within the strokes: only the caller can say which it means. Raises
+        ``Unreachable`` (a ValueError) naming the stroke and the excess when none is.
+        """
+        return _nearest(self.planar_solutions(x_tip, z_tip, x_t), near)
+
+    def inverse_3d(
+        self,
+        x_tip: float,
+        y_tip: float,
+        z_tip: float,
+        x_t: float = 0.0,
+        near: tuple[float, float, float] | None = None,
+    ) -> tuple[float, float, float]:
+        """(theta_s, theta_m, theta_k) for a tip position at fixed x_t: the slew from atan2(y, x)
+        (Eq. 2.73-2.74), then the planar inverse (Eq. 2.30-2.46).
+
+        The tip may be in front of the slew axis (radius r = hypot(x, y) in Eq. 2.73-2.74) or
+        behind it (slew turned by pi, radius -r, the main boom past vertical); candidates
+        outside the slew stroke (``slew_range``) are dropped. Of what remains, the one nearest
+        ``near`` (the current pose), else in front before behind, elbow-up before elbow-down.
+        Raises ``Unreachable`` naming the stroke and the excess when nothing is within the
+        strokes, and for a tip on the slew axis, where the slew angle is undetermined.
+        """
+        solutions, reasons = self._solutions_3d(x_tip, y_tip, z_tip, x_t)
+        if not solutions:
+            raise Unreachable(
+                f"tip ({x_tip:.6g}, {y_tip:.6g}, {z_tip:.6g}) m at x_t={x_t:.6g} m is out of "
+                f"reach within the strokes: {'; '.join(reasons)}"
+            )
+        return _nearest(solutions, near)
+
+    def _solutions_3d(
+        self, x_tip: float, y_tip: float, z_tip: float, x_t: float
+    ) -> tuple[list[tuple[float, float, float]], list[str]]:
+        r = math.hypot(x_tip, y_tip)
+        if r < 1e-9:
+            return [], ["the tip is on the slew axis, where the slew angle is undetermined"]
+        th_s = math.atan2(y_tip, x_tip)
+        behind = th_s - math.pi if th_s > 0 else th_s + math.pi
+        solutions: list[tuple[float, float, float]] = []
+        reasons: list[str] = []
+        for side, slew, radius in (("in front of", th_s, r), ("behind", behind, -r)):
+            where = f"{side} the slew axis"
+            if self.slew_range is not None:
+                slew, excess = _within(slew, *self.slew_range, "slew angle", "slew stroke")
+                if excess:
+                    reasons.append(f"{where}, {excess}")
+                    continue
+            planar, why = self._planar_candidates(radius, z_tip, x_t)
+            solutions += [(slew, th_m, th_k) for th_m, th_k in planar]
+            reasons += [f"{where}, {w}" for w in why]
+        return solutions, reasons
+
+    def _planar_candidates(
+        self, x_tip: float, z_tip: float, x_t: float
+    ) -> tuple[list[tuple[float, float]], list[str]]:
+        """Both branches of Eq. 2.36: those within the strokes, and why each other one is not.
+
+        R^2 = A c(theta_k) + B s(theta_k) + C (Eq. 2.32) is sqrt(A^2 + B^2) cos(theta_k - phi)
+        + C with phi = atan2(B, A), so theta_k = phi -+ acos((R^2 - C) / sqrt(A^2 + B^2)):
+        the two values of Eq. 2.36 written without the half-angle tangent, elbow-up first.
         """
         l3, l4, l5, l6 = self.l3, self.l4, self.l5, self.l6
         r2 = (x_tip + self.l1) ** 2 + (z_tip - self.l2) ** 2  # 2.30
         a = 2 * (l3 * l5 - l4 * l6 + l3 * x_t)  # 2.33
         b = 2 * (l3 * l6 + l4 * l5 + l4 * x_t)  # 2.34
         c = l3**2 + l4**2 + l5**2 + l6**2 + 2 * l5 * x_t + x_t**2  # 2.35
-        disc = a * a + b * b - c * c + 2 * c * r2 - r2 * r2
-        if disc < 0:
-            raise ValueError(f"tip ({x_tip:.4g}, {z_tip:.4g}) m is out of reach at x_t={x_t:.4g}")
-        root = math.sqrt(disc)
-        den = a - c + r2
-        th_k = min(2 * math.atan2(b + root, den), 2 * math.atan2(b - root, den))  # 2.36-2.37
-        d = l5 * math.sin(th_k) - l6 * math.cos(th_k) + x_t * math.sin(th_k) + l4  # 2.42
-        e = l5 * math.cos(th_k) + l6 * math.sin(th_k) + x_t * math.cos(th_k) + l3  # 2.43
-        cm = d * z_tip - d * self.l2 + e * x_tip + e * self.l1  # 2.44 (times D^2 + E^2)
-        sm = e * z_tip - e * self.l2 - d * x_tip - d * self.l1  # 2.45 (times D^2 + E^2)
-        return math.atan2(sm, cm), th_k  # 2.46
-
-    def inverse_3d(
-        self, x_tip: float, y_tip: float, z_tip: float, x_t: float = 0.0
-    ) -> tuple[float, float, float]:
-        """(theta_s, theta_m, theta_k): slew from atan2(y, x), then the planar inverse.
-
-        Assumes the tip is in front of the slew axis (positive radius in Eq. 2.73-2.74), the
-        crane's working side; over or behind the axis theta_s is ambiguous.
-        """
-        th_s = math.atan2(y_tip, x_tip)
-        th_m, th_k = self.inverse_planar(math.hypot(x_tip, y_tip), z_tip, x_t)
-        return th_s, th_m, th_k
+        amp = math.hypot(a, b)
+        cos_d = (r2 - c) / amp
+        if abs(cos_d) > 1.0 + 1e-12:  # R outside sqrt(C -+ sqrt(A^2 + B^2)): out of reach
+            reach = math.sqrt(max(c - amp, 0.0)), math.sqrt(c + amp)
+            return [], [
+                f"the tip is {math.sqrt(r2):.6g} m from the main joint, out of reach: the booms "
+                f"span {reach[0]:.6g} to {reach[1]:.6g} m at this x_t"
+            ]
+        phi, delta = math.atan2(b, a), math.acos(max(-1.0, min(1.0, cos_d)))  # elbow_angle
+        solutions, reasons = [], []
+        for elbow, th_k in (("elbow-up", phi - delta), ("elbow-down", phi + delta)):  # 2.36-2.37
+            d = l5 * math.sin(th_k) - l6 * math.cos(th_k) + x_t * math.sin(th_k) + l4  # 2.42
+            e = l5 * math.cos(th_k) + l6 * math.sin(th_k) + x_t * math.cos(th_k) + l3  # 2.43
+            cm = d * z_tip - d * self.l2 + e * x_tip + e * self.l1  # 2.44 (times D^2 + E^2)
+            sm = e * z_tip - e * self.l2 - d * x_tip - d * self.l1  # 2.45 (times D^2 + E^2)
+            th_m = math.atan2(sm, cm)  # 2.46
+            th_m, bad_m = self.main.within(th_m, "main")
+            th_k, bad_k = self.knuckle.within(th_k, "knuckle")
+            if bad_m or bad_k:
+                reasons.append(f"{elbow}: {' and '.join(w for w in (bad_m, bad_k) if w)}")
+            elif delta > 0.0 or not solutions:  # stretched out: the two branches are one
+                solutions.append((th_m, th_k))
+        return solutions, reasons
 
     # ---- velocity kinematics ----
     def jacobian_3d(self, th_s: float, th_m: float, th_k: float, x_t: float = 0.0) -> np.ndarray:
