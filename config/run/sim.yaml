@@ -5,6 +5,9 @@ clock: realtime          # realtime | simulated (lockstep, as fast as the CPU al
 hal:
   backend: sim
   sim:
+    # the emulated plant: a name in config/emulator/ (nominal, lab) or a plant YAML file,
+    # relative to this file; nominal when left out
+    plant: nominal
     payload_mass: 62.5
     wire_length: 2.0
     # no pose: the emulator's rest pose; a scenario's start pose is beside its path, in the

@@ -79,6 +79,11 @@ def load_run_config(path: str | Path) -> RunConfig:
                 check_pose(sim.raw("pose"))
             except ValueError as exc:
                 raise sim.error("pose", str(exc)) from None
+        # the plant (hal.sim.plant: a name, or a file next to this config) by the backend's
+        # own rule, at load like the pose; imported here, so only a sim config loads it
+        from io_drivers.sim import plant_of
+
+        plant_of(sim)
     z = root.section("zenoh") if root.has("zenoh") else Section({}, path, "zenoh")
     z.reject_unknown(("listen", "auth"))
     listen = z.raw("listen", [DEFAULT_RUNTIME_ENDPOINT])
