@@ -3,13 +3,19 @@
 A variant is the base plant's mapping (a plant file with its base merged,
 ``params._plant_data``) with these parameters drawn anew, each within its stated range:
 
-- payload mass: uniform in PAYLOAD_RANGE, the range ``CraneEmulator``'s stability check covers
-  (a mass outside it is refused at reset);
+- payload mass: uniform in PAYLOAD_RANGE, 25-581 kg: within the 0-581 kg ``CraneEmulator``'s
+  stability check covers (a mass outside it is refused at reset), from a hook's 25 kg (with no
+  mass there is no swing to judge and nothing for the kicked-payload run to kick);
 - per cylinder (slew, main, knuckle, telescope): the valve's Qmax x0.85-1.15, each piston area
   (a, b) x0.95-1.05 on its own (so the area ratio moves too), each deadband (out, in) shifted
   by -0.03..+0.03, the Coulomb friction x0.5-2 (log-uniform: halving is as likely as doubling);
 - oil temperature ``oil.temperature_c``: uniform 20-70 C, where the base plant has that key (a
   plant model without it has no temperature to vary; the variant then says so).
+
+A variant whose draw stiffens the plant past what its integration step allows (the
+emulator's stability check: h <= factor / omega_max) gets the largest step tick / n that
+passes, and says so (``drawn["step_s"]``): the numerics follow the plant, its physics stays
+as drawn.
 
 Variant ``i`` of seed ``s`` draws from its own generator ``default_rng([s, i])``, so it is the
 same whatever the number of variants asked for. Every variant is validated by
@@ -26,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plant_emulator.model import CraneEmulator
 from plant_emulator.params import (
     DEFAULT_EMULATOR,
     EmulatorParams,
@@ -34,7 +41,7 @@ from plant_emulator.params import (
     resolve_plant,
 )
 
-PAYLOAD_RANGE = (0.0, 581.0)  # kg: CraneEmulator's default payload_range (a test checks)
+PAYLOAD_RANGE = (25.0, 581.0)  # kg, within CraneEmulator's default payload_range (a test checks)
 QMAX_FACTOR = (0.85, 1.15)
 AREA_FACTOR = (0.95, 1.05)
 DEADBAND_SHIFT = (-0.03, 0.03)
@@ -115,16 +122,26 @@ def make_variant(
         oil["temperature_c"] = drawn["oil_temperature_c"]
     else:
         drawn["oil_temperature_c"] = None
-    v = Variant(
-        index=index,
-        seed=seed,
-        data=data,
-        origin=f"plant variant {index} of seed {seed} on {origin}",
-        path=Path(path) if path is not None else DEFAULT_EMULATOR,
-        drawn=drawn,
-    )
-    v.params()  # refused here, naming the variant, if a draw left what the plant accepts
-    return v
+    name = f"plant variant {index} of seed {seed} on {origin}"
+    where = Path(path) if path is not None else DEFAULT_EMULATOR
+    # refused here, naming the variant, if a draw left what the plant accepts
+    drawn["step_s"] = fit_step(data, name, where)
+    return Variant(index=index, seed=seed, data=data, origin=name, path=where, drawn=drawn)
+
+
+def fit_step(data: dict, origin: str, path: Path) -> float:
+    """The plant's integration step if the stability check accepts it, else the largest
+    tick / n it does (``data["numerics"]["step_s"]`` set to it); the step in use. Validates
+    the mapping (errors name ``origin``)."""
+    p = params_from_mapping(copy.deepcopy(data), origin, path)
+    # any step small enough for the stiffest mode: only omega_max is read from it
+    omega = CraneEmulator(p, step_s=p.tick_s / 1000).omega_max
+    limit = p.stability_factor / omega
+    if p.step_s <= limit:
+        return p.step_s
+    step = p.tick_s / math.ceil(p.tick_s / limit)
+    data["numerics"]["step_s"] = step
+    return step
 
 
 def make_variants(n: int, seed: int, base_plant: str | Path = "nominal") -> list[Variant]:
