@@ -34,7 +34,7 @@ def path_end_index(res, hold_s: float, ts: float = 0.01, refs: tuple[str, ...] =
     recording's last ticks; ``refs`` (reference columns, e.g. ``path.x_ref_main``), if given,
     must then stay constant over them, or the run was not a hold and this raises ValueError.
     """
-    n = len(res[refs[0]]) if refs else len(swing_angles(res)[0])
+    n = len(res[refs[0]] if refs else res["alpha_true"])
     k = n - math.ceil(hold_s / ts - 1e-9)
     if k < 1:
         raise ValueError(f"the run is {n} ticks long: shorter than its {hold_s:g} s hold")
