@@ -888,6 +888,14 @@ def print_plant_survey(data: dict) -> None:
             first = False
         if first:
             print(f"{row:<4} {'(no figures)':<24} {'':>29}   {s['passed']}/{s['of']}")
+    print("per variant (plants.json has every figure and what was drawn):")
+    for v in data["variants"]:
+        cells = ", ".join(
+            f"{row} {'PASS' if c['passed'] else 'FAIL'}"
+            + (" (did not run)" if "error" in c else "")
+            for row, c in v["rows"].items()
+        )
+        print(f"  {v['name']:<16} payload {v['drawn']['payload_kg']:>5.0f} kg  {cells}")
 
 
 # ---- the path survey (--survey N) --------------------------------------------------------------
