@@ -9,13 +9,19 @@ Physics (../shared/design/PLANT_MODEL.md):
   depending on the boom pose, centrifugal and Coriolis terms included;
 - a 3D spherical pendulum (alpha, beta, Lw) from the tip, Eq. 2.101-2.117, its wire tension
   acting back on the tip; the payload's mass along the wire enters M so the coupling is exact;
-- per cylinder: spool with first-order lag and overlap (deadband), pressure compensator
-  (Eq. 2.1-2.5, flow Qmax u while the supply allows, less when it does not), counterbalance
-  valves with pilot-assisted opening and a lag (Eq. 2.6-2.7), chamber pressures with oil
-  compressibility and dead volumes, viscous + smoothed Coulomb friction (Eq. 3.50-3.51), stiff
-  end stops;
-- a load-sensing pump (highest load pressure + margin, relief, flow limit) or a constant
-  pressure supply.
+- per cylinder: valve electronics (ramp), hysteresis, spool with first-order lag and overlap
+  (deadband), a flow curve with a gain per direction, pressure compensator (Eq. 2.1-2.5, flow
+  Qmax u while the supply allows, less when it does not; optionally with a lag), a meter-out
+  notch per work port, counterbalance valves with pilot-assisted opening and a lag (Eq.
+  2.6-2.7), chamber pressures with oil compressibility and dead volumes, leakage across the
+  piston, stiff end stops, and friction (Eq. 3.50-3.51: viscous + Coulomb, with stiction) as an
+  elasto-plastic bristle model (Dupont et al. 2002, a LuGre model without its drift), which
+  holds a load below breakaway exactly;
+- a load-sensing pump (highest load pressure + margin, relief, flow limit, optionally with a
+  lag) or a constant pressure supply.
+The non-idealities (ramp, hysteresis, flow curve, directional gains, compensator and pump
+lags, leakage, stiction) are parameters; the nominal plant has them off, as the seed's own
+simulation model does.
 
 Numerics: fixed step h; symplectic Euler for the mechanics, exact first-order-lag updates for
 spools and CBV poppets, pressures linearly implicit in the orifice flow
@@ -44,7 +50,11 @@ from plant_emulator.layout import (
     C_CBVB,
     C_PA,
     C_PB,
+    C_PC,
+    C_PLAY,
+    C_RAMP,
     C_SPOOL,
+    C_Z,
     CYL_STRIDE,
     K_AREA_A,
     K_AREA_B,
@@ -55,9 +65,20 @@ from plant_emulator.layout import (
     K_CRACK_B,
     K_DB_IN,
     K_DB_OUT,
+    K_F_STATIC,
+    K_GAIN_IN,
+    K_GAIN_OUT,
+    K_HYST,
     K_K_STOP,
+    K_LEAK,
+    K_MO_A,
+    K_MO_B,
+    K_PROGRESSION,
     K_PSI,
     K_QMAX,
+    K_RAMP,
+    K_SIGMA0,
+    K_SIGMA1,
     K_TAU_CBV,
     K_V0A,
     K_V0B,
@@ -91,7 +112,6 @@ from plant_emulator.layout import (
     P_I_TEL,
     P_J_COL,
     P_K_FLEX,
-    P_K_METER_OUT,
     P_KA,
     P_L1,
     P_L2,
@@ -117,8 +137,10 @@ from plant_emulator.layout import (
     P_RM_MAIN,
     P_STANDBY,
     P_SUPPLY_MODE,
+    P_TAU_COMP,
+    P_TAU_PUMP,
     P_TAU_SPOOL,
-    P_V_SMOOTH,
+    P_V_STRIBECK,
     P_WINCH_RATE,
     P_WINCH_TAU,
     P_ZK_KNUCKLE,
@@ -133,6 +155,7 @@ from plant_emulator.layout import (
     S_E_FRICTION,
     S_E_SUPPLY,
     S_LW,
+    S_PS,
     S_Q,
     S_TIME,
     S_V,
@@ -155,7 +178,12 @@ W_LAG_SPOOL = 12  # 4 per-tick factors exp(-h / tau_spool)
 W_LAG_CBV = 16  # 4 per-tick factors 1 - exp(-h / tau_cbv)
 W_Z_BODIES = 20  # heights of the main boom, knuckle boom and telescope centres of mass
 W_FLOWS = 23  # 8 chamber flows, then their 8 pressure derivatives
-N_WORK = 39
+W_PS_TARGET = 39  # the supply pressure the pump is driving towards
+W_PC_TARGET = 40  # 4: the pressure each compensator is driving towards
+W_LAG_PUMP = 44  # per-tick factor 1 - exp(-h / tau_pump) (1 = no lag)
+W_LAG_COMP = 45  # per-tick factor 1 - exp(-h / tau_comp)
+N_WORK = 46
+BREAKAWAY_SHARE = 0.9  # elasto-plastic friction: below 0.9 Fc the bristles are purely elastic
 
 _FD = 1e-6  # step of the central difference for d2theta/dx2
 
@@ -305,6 +333,61 @@ def _solve_spd(M, b, x, n):
         for k in range(i + 1, n):
             s -= M[k, i] * x[k]
         x[i] = s / M[i, i]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _friction_curve(v, P, base):
+    """Steady-state friction g(v) = Fc + (Fs - Fc) exp(-(v / vs)^2): the Stribeck curve
+    (Coulomb Fc, breakaway Fs, Stribeck velocity vs), Eq. 3.50-3.51 with stiction."""
+    fc = P[base + K_COULOMB]
+    fs = P[base + K_F_STATIC]
+    if fs <= fc:
+        return fc
+    r = v / P[P_V_STRIBECK]
+    return fc + (fs - fc) * math.exp(-r * r)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _slip_share(v, z, g, P, base):
+    """alpha(z, v) of the elasto-plastic friction model (Dupont et al. 2002): 0 while the
+    bristles are loaded below the breakaway deflection or being unloaded, so a force below it
+    is held exactly (no drift, unlike LuGre), rising smoothly to 1 at the sliding deflection."""
+    if v * z <= 0.0:
+        return 0.0
+    sigma0 = P[base + K_SIGMA0]
+    z_ss = g / sigma0
+    z_ba = BREAKAWAY_SHARE * P[base + K_COULOMB] / sigma0
+    az = abs(z)
+    if az <= z_ba:
+        return 0.0
+    if az >= z_ss:
+        return 1.0
+    return 0.5 + 0.5 * math.sin(math.pi * (az - 0.5 * (z_ss + z_ba)) / (z_ss - z_ba))
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _bristle_rate(v, z, P, base):
+    """dz/dt = v - alpha sigma0 |v| z / g(v), the bristle deflection's rate, and its
+    derivative by v (alpha and g held): 1 while stuck, near 0 once sliding."""
+    if P[base + K_SIGMA0] <= 0.0:
+        return 0.0, 0.0
+    g = _friction_curve(v, P, base)
+    if g <= 0.0:
+        return 0.0, 0.0
+    k = _slip_share(v, z, g, P, base) * P[base + K_SIGMA0] * z / g
+    return v - k * abs(v), max(1.0 - k * (1.0 if v >= 0.0 else -1.0), 0.0)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _bristle_step(v, z, h, P, base):
+    """z after a step h at velocity v, implicit in z (stable however fast the bristles relax)."""
+    if P[base + K_SIGMA0] <= 0.0:
+        return 0.0
+    g = _friction_curve(v, P, base)
+    if g <= 0.0:
+        return 0.0
+    a = _slip_share(v, z, g, P, base)
+    return (z + h * v) / (1.0 + h * a * P[base + K_SIGMA0] * abs(v) / g)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -534,16 +617,17 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         else:
             x_c, v_c, coord = xt, vt, 4
         force = y[sbase + C_PA] * P[base + K_AREA_A] - y[sbase + C_PB] * P[base + K_AREA_B]
+        # friction: elasto-plastic bristle model, F = sigma0 z + sigma1 dz/dt + viscous v
+        z = y[sbase + C_Z]
+        zdot, dzdot = _bristle_rate(v_c, z, P, base)
         fr = fric_on * (
-            P[base + K_VISCOUS] * v_c + P[base + K_COULOMB] * math.tanh(v_c / P[P_V_SMOOTH])
+            P[base + K_SIGMA0] * z + P[base + K_SIGMA1] * zdot + P[base + K_VISCOUS] * v_c
         )
         force -= fr
         friction_power += fr * v_c
         if h_imp > 0.0:
-            th = math.tanh(v_c / P[P_V_SMOOTH])
-            c_lin = fric_on * (
-                P[base + K_VISCOUS] + P[base + K_COULOMB] * (1.0 - th * th) / P[P_V_SMOOTH]
-            )
+            # dF/dv: the bristle damping only acts while the bristles deflect (stuck)
+            c_lin = fric_on * (P[base + K_VISCOUS] + P[base + K_SIGMA1] * dzdot)
             lever = P[P_PINION] if c == 0 else 1.0
             M[coord, coord] += h_imp * c_lin * lever * lever
         if x_c < P[base + K_X_MIN]:
@@ -556,8 +640,7 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         wk[W_CYL_X + c] = x_c
         rhs[coord] += force * (P[P_PINION] if c == 0 else 1.0)
     wk[W_FRICTION_POWER] = friction_power
-    rhs[3] += -P[P_K_FLEX] * phi - P[P_C_FLEX] * vphi
-    M[3, 3] += h_imp * P[P_C_FLEX]
+    rhs[3] -= P[P_K_FLEX] * phi
 
     # ---- payload: exact coupling through the wire direction u --------------------------------
     m_p = P[P_M_PAY]
@@ -599,6 +682,10 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
                 jj = ju0 if j == 0 else ux * jr[4, j] + uz * jz[4, j]
                 M[i, j] += m_p * ji * jj
             rhs[i] += tension0 * ji
+    # the flex damper (its coefficient is sized by the model on the flex mode, see
+    # CraneEmulator.size_flex_damper)
+    rhs[3] -= P[P_C_FLEX] * vphi
+    M[3, 3] += h_imp * P[P_C_FLEX]
     for i in range(5):
         rhs[i] -= hvec[i]
     _solve_spd(M, rhs, qdd, 5)
@@ -701,11 +788,35 @@ def cbv_targets(y, P, c):
     return ta, tb
 
 
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _spool_flow(op, direction, P, base):
+    """Flow at a compensated spool opening op (0..1 beyond the overlap), as a share of Qmax:
+    the valve's flow gain in that direction times its flow curve f(o) = (1 - k) o + k o^2,
+    progressive for k > 0 like the published curves of sectional mobile valves; k = 0 and
+    gains of 1 are the seed's ideal valve, Q = Qmax u (Paper A Eq. 7-8)."""
+    k = P[base + K_PROGRESSION]
+    gain = P[base + K_GAIN_OUT] if direction > 0 else P[base + K_GAIN_IN]
+    return gain * op * (1.0 - k + k * op)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _open_orifice(dp, p_set, dp_lam):
+    """Flow share sqrt(dp / p_set) of a spool fed by a compensator with a lag (not capped at 1:
+    a compensator that has not caught up lets more through), laminar below dp_lam; and d/d(dp)."""
+    if dp <= 0.0:
+        return 0.0, 0.0
+    if dp < dp_lam:
+        k = 1.0 / math.sqrt(p_set * dp_lam)
+        return dp * k, k
+    return math.sqrt(dp / p_set), 0.5 / math.sqrt(dp * p_set)
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
 def chamber_flows(y, P, U, wk, out):
     """Net flow into each chamber (wk[W_FLOWS + 2c + side]) and its derivative with respect to
-    the chamber pressure (wk[W_FLOWS + 8 + 2c + side], always <= 0), from the spools, CBVs and
-    the supply; returns the hydraulic power drawn from the supply."""
+    the chamber pressure (wk[W_FLOWS + 8 + 2c + side], always <= 0), from the spools, CBVs,
+    leakage and the supply; leaves the pump's and compensators' target pressures in wk;
+    returns the hydraulic power drawn from the supply."""
     p_set = P[P_P_SET]
     dp_lam = P[P_DP_LAM]
     demand = 0.0
@@ -716,7 +827,7 @@ def chamber_flows(y, P, U, wk, out):
         sb = S_CYL + c * CYL_STRIDE
         op, direction = _opening(y[sb + C_SPOOL], P, base)
         if direction != 0:
-            demand += P[base + K_QMAX] * op
+            demand += P[base + K_QMAX] * _spool_flow(op, direction, P, base)
             p_load = y[sb + C_PA] if direction > 0 else y[sb + C_PB]
             if active == 0 or p_load > p_load_max:
                 p_load_max = p_load
@@ -726,13 +837,17 @@ def chamber_flows(y, P, U, wk, out):
         ps = P[P_STANDBY] if active == 0 else p_load_max + P[P_LS_MARGIN]
     else:
         ps = P[P_P_CONST]
-    ps = min(ps, P[P_P_RELIEF]) * U[U_SUPPLY_OK]
+    ps = min(ps, P[P_P_RELIEF])
+    wk[W_PS_TARGET] = ps
+    if P[P_TAU_PUMP] > 0.0:  # the pump's swash plate and LS line lag behind (lab plant)
+        ps = min(y[S_PS], P[P_P_RELIEF])
+    ps *= U[U_SUPPLY_OK]
     share = 1.0
     if demand > P[P_Q_PUMP]:
         share = P[P_Q_PUMP] / demand
     p_tank = P[P_P_TANK]
     pump_flow = 0.0
-    k_mo = P[P_K_METER_OUT] / math.sqrt(p_set)
+    comp_lag = P[P_TAU_COMP] > 0.0
     k_cbv_full = P[P_Q_CBV] / math.sqrt(P[P_DP_CBV_RATED])
     for c in range(N_CYL):
         base = P_CYL + c * PCYL_STRIDE
@@ -740,6 +855,7 @@ def chamber_flows(y, P, U, wk, out):
         op, direction = _opening(y[sb + C_SPOOL], P, base)
         qmax = P[base + K_QMAX]
         mode = P[base + K_CBV_MODE]
+        wk[W_PC_TARGET + c] = ps
         for side in range(2):
             p = y[sb + (C_PA if side == 0 else C_PB)]
             fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
@@ -747,12 +863,17 @@ def chamber_flows(y, P, U, wk, out):
             q = 0.0
             dq = 0.0
             if fed:  # pump -> compensator -> spool -> CBV check valve -> chamber
-                frac, dfrac = _comp(ps - p, p_set, dp_lam)
-                q = share * qmax * op * frac
-                dq = -share * qmax * op * dfrac
+                if comp_lag:
+                    wk[W_PC_TARGET + c] = min(ps, p + p_set)
+                    frac, dfrac = _open_orifice(min(y[sb + C_PC], ps) - p, p_set, dp_lam)
+                else:
+                    frac, dfrac = _comp(ps - p, p_set, dp_lam)
+                flow = share * qmax * _spool_flow(op, direction, P, base)
+                q = flow * frac
+                dq = -flow * dfrac
                 pump_flow += q
             elif drained:  # chamber -> CBV poppet (piloted) -> spool meter-out -> tank
-                k1 = k_mo * qmax * op
+                k1 = P[base + (K_MO_A if side == 0 else K_MO_B)] * op
                 has_cbv = (side == 0 and mode > 0.5) or (side == 1 and mode > 1.5)
                 if has_cbv and p > p_tank:
                     k_eff = _series(k1, y[sb + (C_CBVA if side == 0 else C_CBVB)] * k_cbv_full)
@@ -763,6 +884,14 @@ def chamber_flows(y, P, U, wk, out):
                 dq = -dq_out
             wk[W_FLOWS + 2 * c + side] = q
             wk[W_FLOWS + 8 + 2 * c + side] = dq
+        # leakage across the piston seal, laminar (a -> b)
+        leak = P[base + K_LEAK]
+        if leak > 0.0:
+            q_leak = leak * (y[sb + C_PA] - y[sb + C_PB])
+            wk[W_FLOWS + 2 * c] -= q_leak
+            wk[W_FLOWS + 2 * c + 1] += q_leak
+            wk[W_FLOWS + 8 + 2 * c] -= leak
+            wk[W_FLOWS + 8 + 2 * c + 1] -= leak
     out[O_SUPPLY_P] = ps
     out[O_FLOW] = pump_flow
     out[O_POWER] = ps * pump_flow
@@ -776,6 +905,24 @@ def _volumes(y, P, c):
     va = P[base + K_V0A] + P[base + K_AREA_A] * max(x_c - P[base + K_X_MIN], 0.0)
     vb = P[base + K_V0B] + P[base + K_AREA_B] * max(P[base + K_X_MAX] - x_c, 0.0)
     return va, vb, P[base + K_AREA_A] * v_c, -P[base + K_AREA_B] * v_c
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _valve_target(y, P, U, c, sb, base, h):
+    """Where the spool is driven: the command through the electronics' ramp (a rate limit),
+    then the hysteresis (a play of width w: the spool target moves only once the command has
+    moved w/2 past it); both off (0) on an ideal valve. Updates their states."""
+    cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
+    rate = P[base + K_RAMP]
+    if rate > 0.0:
+        d = min(max(cmd - y[sb + C_RAMP], -rate * h), rate * h)
+        cmd = y[sb + C_RAMP] + d
+    y[sb + C_RAMP] = cmd
+    half = 0.5 * P[base + K_HYST]
+    if half > 0.0:
+        cmd = min(max(y[sb + C_PLAY], cmd - half), cmd + half)
+    y[sb + C_PLAY] = cmd
+    return cmd
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
@@ -793,12 +940,21 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     y[S_DLW] += h * wk[W_LW_DD]
     y[S_LW] += h * y[S_DLW]
     y[S_E_FRICTION] += h * wk[W_FRICTION_POWER]
-    # 2. spools and CBV poppets: exact first-order lags (factors computed once per tick)
+    # friction bristles at the new velocities
+    for c in range(N_CYL):
+        _, v_c = _piston(y, P, c)
+        base = P_CYL + c * PCYL_STRIDE
+        y[S_CYL + c * CYL_STRIDE + C_Z] = _bristle_step(
+            v_c, y[S_CYL + c * CYL_STRIDE + C_Z], h, P, base
+        )
+    # 2. valve electronics (ramp), hysteresis, spools and CBV poppets: exact first-order lags
+    # (factors computed once per tick)
     for c in range(N_CYL):
         sb = S_CYL + c * CYL_STRIDE
+        base = P_CYL + c * PCYL_STRIDE
         if U[U_STUCK + c] < 0.5:
-            cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
-            y[sb + C_SPOOL] = cmd + (y[sb + C_SPOOL] - cmd) * wk[W_LAG_SPOOL + c]
+            target = _valve_target(y, P, U, c, sb, base, h)
+            y[sb + C_SPOOL] = target + (y[sb + C_SPOOL] - target) * wk[W_LAG_SPOOL + c]
         ta, tb = cbv_targets(y, P, c)
         y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV + c]
         y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV + c]
@@ -817,6 +973,9 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         pb = y[ib] + gb * (wk[fa + 1] - rate_b) / (1.0 - gb * wk[fa + 9])
         y[ia] = pa if pa > p_min else p_min
         y[ib] = pb if pb > p_min else p_min
+        sc = S_CYL + c * CYL_STRIDE + C_PC
+        y[sc] += (wk[W_PC_TARGET + c] - y[sc]) * wk[W_LAG_COMP]
+    y[S_PS] += (wk[W_PS_TARGET] - y[S_PS]) * wk[W_LAG_PUMP]
     y[S_E_SUPPLY] += h * power
     y[S_TIME] += h
 
@@ -839,7 +998,11 @@ def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     dy[S_E_FRICTION] = wk[W_FRICTION_POWER]
     for c in range(N_CYL):
         sb = S_CYL + c * CYL_STRIDE
+        base = P_CYL + c * PCYL_STRIDE
+        _, v_c = _piston(y, P, c)
+        dy[sb + C_Z] = _bristle_rate(v_c, y[sb + C_Z], P, base)[0]
         if U[U_STUCK + c] < 0.5:
+            # the reference solver covers the ideal valve electronics (no ramp, no play)
             cmd = min(max(U[U_VALVE + c], -1.0), 1.0)
             dy[sb + C_SPOOL] = (cmd - y[sb + C_SPOOL]) / (P[P_TAU_SPOOL] * U[U_SLOW + c])
         ta, tb = cbv_targets(y, P, c)
@@ -853,6 +1016,10 @@ def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         sb = S_CYL + c * CYL_STRIDE
         dy[sb + C_PA] = beta / va * (wk[W_FLOWS + 2 * c] - rate_a)
         dy[sb + C_PB] = beta / vb * (wk[W_FLOWS + 2 * c + 1] - rate_b)
+        if P[P_TAU_COMP] > 0.0:
+            dy[sb + C_PC] = (wk[W_PC_TARGET + c] - y[sb + C_PC]) / P[P_TAU_COMP]
+    if P[P_TAU_PUMP] > 0.0:
+        dy[S_PS] = (wk[W_PS_TARGET] - y[S_PS]) / P[P_TAU_PUMP]
     dy[S_TIME] = 1.0
 
 
@@ -862,6 +1029,8 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     for c in range(N_CYL):
         wk[W_LAG_SPOOL + c] = math.exp(-h / (P[P_TAU_SPOOL] * U[U_SLOW + c]))
         wk[W_LAG_CBV + c] = 1.0 - math.exp(-h / P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV])
+    wk[W_LAG_PUMP] = 1.0 - math.exp(-h / P[P_TAU_PUMP]) if P[P_TAU_PUMP] > 0.0 else 1.0
+    wk[W_LAG_COMP] = 1.0 - math.exp(-h / P[P_TAU_COMP]) if P[P_TAU_COMP] > 0.0 else 1.0
     for _ in range(n):
         substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
 

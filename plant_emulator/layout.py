@@ -23,13 +23,20 @@ S_DALPHA = 12
 S_DBETA = 13
 S_LW = 14
 S_DLW = 15
-S_CYL = 16  # per cylinder: pa, pb, spool, cbv_a, cbv_b
-CYL_STRIDE = 5
-C_PA, C_PB, C_SPOOL, C_CBVA, C_CBVB = 0, 1, 2, 3, 4
+S_CYL = 16  # per cylinder: the block below
+CYL_STRIDE = 9
+C_PA, C_PB = 0, 1  # chamber pressures (Pa gauge)
+C_SPOOL = 2  # spool position -1..1
+C_CBVA, C_CBVB = 3, 4  # counterbalance valve openings 0..1
+C_Z = 5  # friction bristle deflection (m; slew: at the rack), the LuGre / elasto-plastic state
+C_PC = 6  # pressure upstream of the spool, held by the compensator (used when it has a lag)
+C_RAMP = 7  # valve electronics: the command after its ramp (rate limit)
+C_PLAY = 8  # the spool's target after the hysteresis (play of the valve's magnetic circuit)
 S_E_SUPPLY = S_CYL + N_CYL * CYL_STRIDE  # J drawn from the supply
 S_E_FRICTION = S_E_SUPPLY + 1  # J dissipated by cylinder friction
 S_TIME = S_E_SUPPLY + 2
-N_STATE = S_E_SUPPLY + 3
+S_PS = S_E_SUPPLY + 3  # supply pressure (used when the pump has a lag)
+N_STATE = S_E_SUPPLY + 4
 
 # which generalised coordinate each cylinder drives (slew drives theta_s through the pinion)
 CYL_COORD = (0, 1, 2, 4)
@@ -78,12 +85,12 @@ P_P_RELIEF = 29
 P_Q_PUMP = 30
 P_TAU_SPOOL = 31
 P_P_SET = 32
-P_K_METER_OUT = 33
+P_TAU_PUMP = 33  # load-sensing pump pressure lag (s); 0 = ideal
 P_DP_CBV = 34
 P_PSI = 35
 P_Q_CBV = 36
 P_TAU_CBV = 37
-P_V_SMOOTH = 38
+P_V_STRIBECK = 38  # Stribeck velocity of the friction curve (m/s)
 P_J_COL = 39
 P_M_MAIN = 40
 P_RM_MAIN = 41
@@ -99,7 +106,7 @@ P_C_TEL_GAMMA = 50
 P_I_TEL = 51
 P_FLEX_PIVOT = 52
 P_K_FLEX = 53
-P_C_FLEX = 54
+P_C_FLEX = 54  # flex damper (N m s/rad), sized by the model so the flex mode has its ratio
 P_M_PAY = 55
 P_WINCH_RATE = 56
 P_WINCH_TAU = 57
@@ -107,7 +114,8 @@ P_AIR_DAMPING = 58
 P_GRAVITY = 59
 P_FRICTION_ON = 60
 P_DP_CBV_RATED = 61
-P_CYL = 62
+P_TAU_COMP = 62  # pressure compensator lag (s); 0 = ideal
+P_CYL = 63
 # per-cylinder block, offset P_CYL + cylinder * PCYL_STRIDE
 K_AREA_A = 0
 K_AREA_B = 1
@@ -127,7 +135,18 @@ K_K_STOP = 14
 K_C_STOP = 15
 K_PSI = 16
 K_TAU_CBV = 17
-PCYL_STRIDE = 18
+K_SIGMA0 = 18  # bristle stiffness (N/m)
+K_SIGMA1 = 19  # bristle damping (N s/m)
+K_F_STATIC = 20  # breakaway (static) friction force (N); >= coulomb
+K_GAIN_OUT = 21  # flow at full opening / Qmax, out-stroke (P->A)
+K_GAIN_IN = 22  # the same, in-stroke (P->B)
+K_PROGRESSION = 23  # flow curve f(o) = (1 - k) o + k o^2: 0 linear, 1 quadratic
+K_HYST = 24  # hysteresis: width of the play between command and spool target
+K_RAMP = 25  # electronics ramp: largest command rate (1/s); 0 = none
+K_LEAK = 26  # cross-piston leakage (m^3/s per Pa)
+K_MO_A = 27  # meter-out coefficient draining side a (m^3/s per sqrt(Pa), at full opening)
+K_MO_B = 28  # the same, side b
+PCYL_STRIDE = 29
 N_PARAM = P_CYL + N_CYL * PCYL_STRIDE
 GLOBAL_PARAMS = (
     "l1",
@@ -163,12 +182,12 @@ GLOBAL_PARAMS = (
     "q_pump",
     "tau_spool",
     "p_set",
-    "k_meter_out",
+    "tau_pump",
     "dp_cbv",
     "psi",
     "q_cbv",
     "tau_cbv",
-    "v_smooth",
+    "v_stribeck",
     "j_col",
     "m_main",
     "rm_main",
@@ -192,6 +211,7 @@ GLOBAL_PARAMS = (
     "gravity",
     "friction_on",
     "dp_cbv_rated",
+    "tau_comp",
 )
 CYL_PARAMS = (
     "area_a",
@@ -212,6 +232,17 @@ CYL_PARAMS = (
     "c_stop",
     "psi",
     "tau_cbv",
+    "sigma0",
+    "sigma1",
+    "f_static",
+    "gain_out",
+    "gain_in",
+    "progression",
+    "hysteresis",
+    "ramp",
+    "leak",
+    "mo_a",
+    "mo_b",
 )
 
 # ---- outputs of the last sub-step ---------------------------------------------------------------

@@ -123,6 +123,7 @@ _RAW_INDEX = _raw_index()
 _IMU_ALPHA = CHANNELS.index("imu_alpha")
 _IMU_BETA = CHANNELS.index("imu_beta")
 DEFAULT_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
+FLEX_SIZING_TICKS = 25  # re-size the flex damper every 0.25 s (the telescope moves <= 25 mm)
 
 
 @dataclass
@@ -172,7 +173,10 @@ class CraneEmulator:
         self.n_sub = round(n)
         self.P = p.array()
         self.P[L.P_FRICTION_ON] = 1.0 if friction else 0.0
-        self._flex_damping = flex_damping
+        self._flex_ratio = p.flex_damping_ratio if flex_damping else 0.0
+        self._modal_work = _Work()
+        # valve electronics dead time: the commands of the last n ticks, oldest first
+        self._delayed = np.zeros((p.dead_time_ticks, 4))
         self.y = np.zeros(L.N_STATE)
         self.U = np.zeros(L.N_INPUT)
         self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
@@ -206,6 +210,46 @@ class CraneEmulator:
         lower = np.tril(w.M)
         return lower @ lower.T
 
+    def flex_mode(self, y: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
+        """The flex mode at a state: (omega rad/s, modal mass, shape with phi = 1).
+
+        Undamped modes of M(q) and the stiffness of the flex spring and the oil columns (the
+        cylinders' only stiffness once their valves are closed); the flex mode is the one
+        whose strain energy lies most in the flex spring. The oil columns take part: at full
+        payload the main and knuckle cylinders move about 0.1 m per radian of flex.
+        """
+        y = self.y if y is None else y
+        w = self._modal_work
+        K.dynamics(y, self.P, self.U, 0.0, *w.args())
+        lower = np.tril(w.M)  # dynamics() leaves the Cholesky factor of M in place
+        stiff = np.zeros(5)
+        for c, coord in enumerate(L.CYL_COORD):
+            k = self._oil_stiffness(c, w.wk[K.W_CYL_X + c], bristles=False)
+            stiff[coord] = k * (self.P[L.P_PINION] ** 2 if c == 0 else 1.0)
+        stiff[3] = self.P[L.P_K_FLEX]
+        inv = np.linalg.inv(lower)
+        w2, vecs = np.linalg.eigh((inv * stiff) @ inv.T)
+        shapes = np.linalg.solve(lower.T, vecs)  # back to generalised coordinates
+        strain = stiff[:, None] * shapes**2
+        i = int(np.argmax(strain[3] / strain.sum(axis=0)))
+        shape = shapes[:, i] / shapes[3, i]
+        mass = float(shape @ (lower @ (lower.T @ shape)))
+        return math.sqrt(max(w2[i], 0.0)), mass, shape
+
+    def size_flex_damper(self) -> None:
+        """Set the flex damper so the flex mode has the configured damping ratio here.
+
+        A damper c on the flex angle gives the mode zeta = c / (2 omega m) (shape normalised
+        to phi = 1), so c = 2 zeta omega m. Sizing it on 1/[M^-1]_33 instead (all cylinders
+        free) made zeta 0.002-0.005 instead of 0.03. Called at reset and every
+        FLEX_SIZING_TICKS ticks, as the pose and so the mode change.
+        """
+        if self._flex_ratio <= 0.0:
+            self.P[L.P_C_FLEX] = 0.0
+            return
+        omega, mass, _ = self.flex_mode()
+        self.P[L.P_C_FLEX] = 2.0 * self._flex_ratio * omega * mass
+
     def _pose_state(self, q: Sequence[float], payload: float) -> np.ndarray:
         y = np.zeros(L.N_STATE)
         y[L.S_Q : L.S_Q + 5] = q
@@ -213,11 +257,13 @@ class CraneEmulator:
         self.P[L.P_M_PAY] = payload
         return y
 
-    def _oil_stiffness(self, c: int, x: float) -> float:
+    def _oil_stiffness(self, c: int, x: float, bristles: bool = True) -> float:
+        """The oil columns' stiffness, plus (``bristles``) the friction bristles' beside them."""
         cyl = self.params.cylinders[c]
         va = cyl.v0a + cyl.area_a * max(x - cyl.x_min, 0.0)
         vb = cyl.v0b + cyl.area_b * max(cyl.x_max - x, 0.0)
-        return self.P[L.P_BETA] * (cyl.area_a**2 / va + cyl.area_b**2 / vb)
+        oil = self.P[L.P_BETA] * (cyl.area_a**2 / va + cyl.area_b**2 / vb)
+        return oil + (cyl.sigma0 * self.P[L.P_FRICTION_ON] if bristles else 0.0)
 
     def _stiffest_mode(self, payloads: tuple[float, float]) -> tuple[float, str]:
         """omega = sqrt(beta (A1^2/V1 + A2^2/V2) / m_eq) over strokes and payloads."""
@@ -253,6 +299,8 @@ class CraneEmulator:
         return worst, where
 
     def _set_end_stops(self) -> None:
+        """End-stop stiffness and damping, and the friction bristles' damping: each from the
+        lightest equivalent mass the cylinder drives."""
         w = self.params.stop_omega_h / self.h
         for c in range(4):
             base = L.P_CYL + c * L.PCYL_STRIDE
@@ -260,6 +308,8 @@ class CraneEmulator:
             k = m * w * w
             self.P[base + L.K_K_STOP] = k
             self.P[base + L.K_C_STOP] = 2.0 * self.params.stop_damping_ratio * math.sqrt(k * m)
+            # critically damped bristles on that mass, so presliding does not ring
+            self.P[base + L.K_SIGMA1] = 2.0 * math.sqrt(self.P[base + L.K_SIGMA0] * m)
 
     # ---- reset ----
     def reset(
@@ -320,15 +370,14 @@ class CraneEmulator:
             else:
                 y[sb + L.C_PA] = base_p
                 y[sb + L.C_PB] = (base_p * cyl.area_a - need) / cyl.area_b
-        if self._flex_damping:
-            inv = np.linalg.inv(self._mass_matrix(y))
-            i_eff = 1.0 / inv[3, 3]
-            self.P[L.P_C_FLEX] = (
-                2.0 * self.params.flex_damping_ratio * math.sqrt(self.P[L.P_K_FLEX] * i_eff)
-            )
-        else:
-            self.P[L.P_C_FLEX] = 0.0
+        # supply and compensators start where they settle with the spools closed
+        ps = self.P[L.P_STANDBY] if self.P[L.P_SUPPLY_MODE] < 0.5 else self.P[L.P_P_CONST]
+        y[L.S_PS] = min(ps, self.P[L.P_P_RELIEF])
+        for c in range(4):
+            y[L.S_CYL + c * L.CYL_STRIDE + L.C_PC] = y[L.S_PS]
+        self._delayed[:] = 0.0
         self.y = y
+        self.size_flex_damper()
         K.dynamics(self.y, self.P, self.U, 0.0, *self.work.args())
         self.sensors.reset(seed)
         self.tick = 0
@@ -363,6 +412,11 @@ class CraneEmulator:
             if v != v:  # NaN: treat as neutral, never as a number
                 v = 0.0
             U[L.U_VALVE + i] = min(max(v, -1.0), 1.0)
+        if len(self._delayed):  # the valve electronics' dead time, in whole ticks
+            now = U[L.U_VALVE : L.U_VALVE + 4].copy()
+            U[L.U_VALVE : L.U_VALVE + 4] = self._delayed[0]
+            self._delayed[:-1] = self._delayed[1:]
+            self._delayed[-1] = now
         if self._gust_ticks > 0:
             U[L.U_FORCE : L.U_FORCE + 3] = self._gust
             self._gust_ticks -= 1
@@ -370,6 +424,8 @@ class CraneEmulator:
             U[L.U_FORCE : L.U_FORCE + 3] = 0.0
         K.advance(self.y, self.P, U, self.n_sub, self.h, *self._args)
         self.tick += 1
+        if self.tick % FLEX_SIZING_TICKS == 0:
+            self.size_flex_damper()
         truth = self.truth()
         y = self.y
         raw = y[_RAW_INDEX]

@@ -7,6 +7,7 @@ are computed here, once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,6 +91,14 @@ class CylinderSpec:
     cbv_time_constant: float
     x_min: float  # piston coordinate (slew: rack travel r * theta)
     x_max: float
+    static_friction: float = 0.0  # breakaway force (N), >= coulomb
+    flow_gain_out: float = 1.0  # flow at full opening / Qmax, out-stroke
+    flow_gain_in: float = 1.0
+    flow_progression: float = 0.0  # 0: linear flow curve (ideal valve)
+    leakage: float = 0.0  # m^3/s per Pa across the piston
+    meter_out_a: float = 0.0  # m^3/s per sqrt(Pa) of the notch draining side a, fully open
+    meter_out_b: float = 0.0
+    sigma0: float = 0.0  # bristle stiffness (N/m)
 
     @property
     def kff_out(self) -> float:
@@ -117,6 +126,9 @@ class EmulatorParams:
     flex_damping_ratio: float
     stop_omega_h: float
     stop_damping_ratio: float
+    dead_time_ticks: int = 0  # valve electronics dead time, whole controller ticks
+    oil_temperature: float = 40.0  # deg C
+    viscosity_ratio: float = 1.0  # nu(T) / nu(reference temperature)
 
     def cylinder(self, name: str) -> CylinderSpec:
         return self.cylinders[L.CYLINDERS.index(name)]
@@ -129,9 +141,11 @@ class EmulatorParams:
         for c, cyl in enumerate(self.cylinders):
             base = L.P_CYL + c * L.PCYL_STRIDE
             for j, name in enumerate(L.CYL_PARAMS):
-                if name in ("k_stop", "c_stop"):
+                if name in _MODEL_FILLED:
                     continue
-                p[base + j] = getattr(cyl, "cbv_mode" if name == "cbv_mode" else _CYL_ATTR[name])
+                p[base + j] = getattr(cyl, _CYL_ATTR[name])
+            p[base + L.K_HYST] = self.values["hysteresis"]
+            p[base + L.K_RAMP] = self.values["ramp_rate"]
         return p
 
 
@@ -152,7 +166,16 @@ _CYL_ATTR = {
     "x_max": "x_max",
     "psi": "pilot_ratio",
     "tau_cbv": "cbv_time_constant",
+    "sigma0": "sigma0",
+    "f_static": "static_friction",
+    "gain_out": "flow_gain_out",
+    "gain_in": "flow_gain_in",
+    "progression": "flow_progression",
+    "leak": "leakage",
+    "mo_a": "meter_out_a",
+    "mo_b": "meter_out_b",
 }
+_MODEL_FILLED = ("k_stop", "c_stop", "sigma1", "hysteresis", "ramp")  # set from globals / model
 
 
 def _pos(sec: Section, key: str, default=...) -> float:
@@ -184,6 +207,7 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
             "payload",
             "end_stops",
             "sensors",
+            "friction",
         )
     )
     crane = crane_of(root, Path(path))
@@ -203,6 +227,25 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
         for key in ("a", "b", "c", "d", "f", "g"):
             v[prefix + key] = getattr(lk, key)
         v[prefix + "off"] = lk.offset
+    oil.reject_unknown(
+        (
+            "bulk_modulus",
+            "tank_pressure",
+            "min_pressure",
+            "laminar_dp",
+            "temperature_c",
+            "reference_temperature_c",
+            "viscosity_40c_cst",
+            "viscosity_100c_cst",
+        )
+    )
+    temperature = oil.number("temperature_c", 40.0, lo=-30.0, hi=110.0)
+    t_ref = oil.number("reference_temperature_c", 40.0, lo=-30.0, hi=110.0)
+    nu40 = oil.number("viscosity_40c_cst", 46.0, lo=2.0, hi=1000.0)
+    nu100 = oil.number("viscosity_100c_cst", 6.8, lo=1.0, hi=nu40)
+    if nu100 >= nu40:
+        raise oil.error("viscosity_100c_cst", "must be below viscosity_40c_cst")
+    visc = viscosity(temperature, nu40, nu100) / viscosity(t_ref, nu40, nu100)
     v["beta"] = _pos(oil, "bulk_modulus")
     v["p_tank"] = oil.number("tank_pressure", 0.0)
     v["p_min"] = oil.number("min_pressure", -0.8e5, hi=0.0)
@@ -217,15 +260,40 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
     v["p_const"] = _pos(sup, "constant_pressure")
     v["p_relief"] = _pos(sup, "relief_pressure")
     v["q_pump"] = _pos(sup, "max_flow_lpm") * LPM
+    v["tau_pump"] = sup.number("pump_time_constant", 0.0, lo=0.0, hi=1.0)
+    val.reject_unknown(
+        (
+            "spool_time_constant",
+            "pressure_setting",
+            "meter_out_dp",
+            "cbv_full_open_dp",
+            "cbv_pilot_ratio",
+            "cbv_rated_flow_lpm",
+            "cbv_rated_dp",
+            "cbv_time_constant",
+            "dead_time_s",
+            "ramp_rate",
+            "hysteresis",
+            "compensator_time_constant",
+        )
+    )
     v["tau_spool"] = _pos(val, "spool_time_constant")
     v["p_set"] = _pos(val, "pressure_setting")
-    v["k_meter_out"] = _pos(val, "meter_out_ratio")
+    meter_out_dp = _pos(val, "meter_out_dp")
     v["dp_cbv"] = _pos(val, "cbv_full_open_dp")
     v["psi"] = _pos(val, "cbv_pilot_ratio")
     v["q_cbv"] = _pos(val, "cbv_rated_flow_lpm") * LPM
     v["dp_cbv_rated"] = _pos(val, "cbv_rated_dp")
     v["tau_cbv"] = _pos(val, "cbv_time_constant")
-    v["v_smooth"] = _pos(val, "smoothing_velocity")
+    dead_time = val.number("dead_time_s", 0.0, lo=0.0, hi=0.2)
+    v["ramp_rate"] = val.number("ramp_rate", 0.0, lo=0.0)
+    v["hysteresis"] = val.number("hysteresis", 0.0, lo=0.0, hi=0.2)
+    v["tau_comp"] = val.number("compensator_time_constant", 0.0, lo=0.0, hi=0.5)
+    fri = root.section("friction")
+    fri.reject_unknown(("presliding_displacement", "stribeck_velocity", "static_ratio"))
+    presliding = fri.number("presliding_displacement", lo=1e-6, hi=0.01)
+    v["v_stribeck"] = fri.number("stribeck_velocity", lo=0.0, lo_open=True)
+    static_ratio = fri.number("static_ratio", 1.0, lo=1.0, hi=3.0)
     if v["ls_margin"] <= v["p_set"]:
         raise sup.error(
             "ls_margin", f"must exceed the compensator setting p_set = {v['p_set']:g} Pa"
@@ -251,7 +319,7 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
     )
     v["flex_pivot"] = flex.number("pivot_from_knuckle_joint", lo=0.0, hi=g.l5)
     v["k_flex"] = _pos(flex, "stiffness")
-    v["c_flex"] = 0.0  # from the damping ratio, by the model (needs the inertia)
+    v["c_flex"] = 0.0  # sized by the model on the flex mode (needs the pose)
     v["m_pay"] = pay.number("mass", lo=0.0)
     v["winch_rate"] = _pos(pay, "winch_max_rate")
     v["winch_tau"] = _pos(pay, "winch_time_constant")
@@ -277,6 +345,11 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
                 "coulomb",
                 "cbv_pilot_ratio",
                 "cbv_time_constant",
+                "flow_gain_out",
+                "flow_gain_in",
+                "flow_progression",
+                "leakage_lpm_at_100bar",
+                "meter_out_dp",
             )
         )
         act = crane.actuators[name]
@@ -285,12 +358,19 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
         dead = c.numbers("dead_volume", 2)
         if min(dead) <= 0:
             raise c.error("dead_volume", "both dead volumes must be > 0")
+        area_a, area_b, qmax = _pos(c, "area_a"), _pos(c, "area_b"), _pos(c, "qmax_lpm") * LPM
+        coulomb = c.number("coulomb", lo=0.0)
+        # the meter-out notch of each work port passes that port's return flow at full opening
+        # (Qmax times the area ratio) with a drop of meter_out_dp
+        mo_dp = c.numbers("meter_out_dp", 2) if c.has("meter_out_dp") else [meter_out_dp] * 2
+        if min(mo_dp) <= 0:
+            raise c.error("meter_out_dp", "both pressure drops must be > 0")
         cylinders.append(
             CylinderSpec(
                 name=name,
-                area_a=_pos(c, "area_a"),
-                area_b=_pos(c, "area_b"),
-                qmax=_pos(c, "qmax_lpm") * LPM,
+                area_a=area_a,
+                area_b=area_b,
+                qmax=qmax,
                 deadband_out=c.number("deadband_out", lo=0.0, hi=0.9),
                 deadband_in=c.number("deadband_in", lo=-0.9, hi=0.0),
                 cbv_mode={"none": 0, "single": 1, "double": 2}[
@@ -300,12 +380,23 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
                 crack_b=crack[1],
                 v0a=dead[0],
                 v0b=dead[1],
-                viscous=c.number("viscous", lo=0.0),
-                coulomb=c.number("coulomb", lo=0.0),
+                viscous=c.number("viscous", lo=0.0) * visc,
+                coulomb=coulomb,
                 pilot_ratio=c.number("cbv_pilot_ratio", v["psi"], lo=0.0, lo_open=True),
                 cbv_time_constant=c.number("cbv_time_constant", v["tau_cbv"], lo=0.0, lo_open=True),
                 x_min=act.lower * scale,
                 x_max=act.upper * scale,
+                static_friction=coulomb * static_ratio,
+                flow_gain_out=c.number("flow_gain_out", 1.0, lo=0.3, hi=2.0),
+                flow_gain_in=c.number("flow_gain_in", 1.0, lo=0.3, hi=2.0),
+                flow_progression=c.number("flow_progression", 0.0, lo=0.0, hi=1.0),
+                leakage=c.number("leakage_lpm_at_100bar", 0.0, lo=0.0, hi=10.0)
+                * LPM
+                / 100.0e5
+                / visc,
+                meter_out_a=qmax / math.sqrt(mo_dp[0]) * area_a / area_b,
+                meter_out_b=qmax / math.sqrt(mo_dp[1]) * area_b / area_a,
+                sigma0=coulomb * static_ratio / presliding,
             )
         )
     step = _pos(num, "step_s")
@@ -329,4 +420,24 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
         flex_damping_ratio=flex.number("damping_ratio", lo=0.0, hi=1.0),
         stop_omega_h=stops.number("omega_h", lo=0.0, hi=0.5, lo_open=True),
         stop_damping_ratio=stops.number("damping_ratio", lo=0.0, hi=2.0),
+        dead_time_ticks=_whole_ticks(val, "dead_time_s", dead_time, tick),
+        oil_temperature=temperature,
+        viscosity_ratio=visc,
     )
+
+
+def _whole_ticks(sec: Section, key: str, seconds: float, tick: float) -> int:
+    n = seconds / tick
+    if abs(n - round(n)) > 1e-9:
+        raise sec.error(key, f"must be a whole number of controller ticks of {tick} s")
+    return round(n)
+
+
+def viscosity(temperature_c: float, nu40: float, nu100: float) -> float:
+    """Kinematic viscosity (cSt) at a temperature, by Walther's equation (ASTM D341) through the
+    oil's two published points at 40 and 100 deg C."""
+    t1, t2 = math.log10(313.15), math.log10(373.15)
+    w1, w2 = (math.log10(math.log10(nu + 0.7)) for nu in (nu40, nu100))
+    b = (w1 - w2) / (t2 - t1)
+    a = w1 + b * t1
+    return 10 ** (10 ** (a - b * math.log10(temperature_c + 273.15))) - 0.7

@@ -15,6 +15,13 @@ oil:
   tank_pressure: 0.0
   min_pressure: -0.8e5      # gauge; chambers clamp here (cavitation / anti-cavitation valves)
   laminar_dp: 2.0e5         # orifice laminar region 2 bar (PLANT_MODEL.md: 1-5 bar)
+  # oil temperature: viscous friction scales with the viscosity, leakage with its inverse
+  # (Walther's equation through an ISO VG 46 oil's 46 cSt at 40 C and 6.8 cSt at 100 C); the
+  # viscous coefficients below hold at the reference temperature
+  temperature_c: 40.0
+  reference_temperature_c: 40.0
+  viscosity_40c_cst: 46.0
+  viscosity_100c_cst: 6.8
 
 supply:
   mode: load_sensing        # load_sensing | constant_pressure
@@ -23,6 +30,7 @@ supply:
   constant_pressure: 200.0e5
   relief_pressure: 250.0e5  # assumption
   max_flow_lpm: 120.0       # assumption: pump flow limit; demands above it are scaled down
+  pump_time_constant: 0.0   # s; 0 = the pump meets its pressure at once (nominal)
 
 # One entry per hydraulic actuator. areas: piston side a, rod side b (m^2).
 cylinders:
@@ -56,9 +64,14 @@ cylinders:
     deadband_out: 0.24          # Paper A Table 5
     deadband_in: -0.22
     cbv: single                 # Paper A sec. 2: single CBV on main, on the load-holding side a
-    cbv_crack: [220.0e5, 0.0]   # assumption: 1.7x the largest static load pressure (~128 bar)
+    cbv_crack: [220.0e5, 0.0]   # assumption: 1.55x the largest static load pressure (141 bar)
     cbv_pilot_ratio: 3.0        # assumption: a low ratio keeps lowering stable
     dead_volume: [0.001, 0.001]
+    # assumption: the port draining the load-holding side a through the single CBV has a
+    # tight notch (100 bar at full return flow), as a lowering boom's CBV needs to stay
+    # stable: with 55 bar a 581 kg load lowered at u = -0.6 kept the CBV in a limit cycle
+    # (opening 0.1-1.0, velocity ripple 30 %); with 100 bar the ripple is 2-16 % (measured)
+    meter_out_dp: [100.0e5, 20.0e5]
     viscous: 150.0e3            # Paper D Table 6 (estimated on the HMF 2020K4)
     coulomb: 4.0e3
   knuckle:
@@ -90,15 +103,30 @@ cylinders:
 valves:
   spool_time_constant: 0.04     # s; assumption: ~4 Hz proportional valve
   pressure_setting: 10.0e5      # p_set across the spool (Paper A sec. 3)
-  # assumption: meter-out notch 0.7x the meter-in area; with 1.5x the unloaded main boom
-  # lowered in a counterbalance-valve limit cycle (velocity ripple up to 70 %, see README)
-  meter_out_ratio: 0.7
+  # assumption: each work port's meter-out notch passes that port's return flow at full
+  # opening (Qmax times the area ratio) with this drop. Sized per port, as the notches of a
+  # spool for a differential cylinder are; one ratio for both ports throttled the unloaded
+  # knuckle in-stroke to 122 bar (its return flow is 1.8x the feed).
+  meter_out_dp: 20.0e5
   cbv_full_open_dp: 10.0e5      # Paper A sec. 3
   cbv_pilot_ratio: 4.0          # Paper F sec. 5 (telescope), assumption for the others
   cbv_rated_flow_lpm: 70.0      # Paper F sec. 5 (telescope CBV)
   cbv_rated_dp: 60.0e5          # assumption: pressure drop of the fully open CBV at rated flow
   cbv_time_constant: 0.1        # assumption: damped pilot (a pilot orifice), for stability
-  smoothing_velocity: 0.001     # m/s, Coulomb friction tanh smoothing (Paper D Table 6)
+  # valve non-idealities (TARGETS.md "Plants"): all off on the nominal plant, the seed's
+  # ideal pressure-compensated valve; the lab plant sets them
+  dead_time_s: 0.0              # electronics dead time, whole 10 ms ticks
+  ramp_rate: 0.0                # electronics ramp, largest command rate (1/s); 0 = none
+  hysteresis: 0.0               # play between command and spool target, share of full scale
+  compensator_time_constant: 0.0   # s; 0 = the compensator holds p_set at once
+
+friction:
+  # Cylinder friction as an elasto-plastic bristle model (viscous and Coulomb per cylinder
+  # below, Eq. 3.50-3.51): it holds a load below breakaway exactly, where the seed's
+  # tanh-smoothed Coulomb term (Paper D Table 6, 0.001 m/s) lets it creep.
+  presliding_displacement: 1.0e-4   # m of elastic seal deflection at breakaway; assumption
+  stribeck_velocity: 0.005          # m/s; only matters with static_ratio > 1
+  static_ratio: 1.0                 # breakaway / Coulomb: 1 = no stiction (nominal)
 
 bodies:
   slew_column_inertia: 400.0    # kg m^2 about the slew axis; assumption
@@ -107,7 +135,7 @@ bodies:
   # Paper B Table 2: knuckle boom with telescopes 851.972 kg, I ~ 573 kg m^2 about its centre
   # of mass. assumption: split into the housing (500 kg) and the telescope set (352 kg).
   knuckle_boom: {mass: 500.0, com: [1.2, -0.05], inertia: 336.0}
-  telescope: {mass: 352.0, com_at_zero: -0.6, com_per_extension: 0.5, inertia: 237.0}
+  telescope: {mass: 352.0, com_at_zero: 1.5, com_per_extension: 0.5, inertia: 237.0}
 
 flexibility:
   # Rotational spring-damper between knuckle boom and telescope (Paper F sec. 6, Fig. 22).
