@@ -329,3 +329,66 @@ def test_a_bad_auth_file_is_a_one_line_error(tmp_path):
         )
         assert r.returncode == 1 and r.stderr.startswith("crane emulator: "), r.stderr
         assert "Traceback" not in r.stderr
+
+
+def test_node_runs_the_plant_it_is_given_and_names_it(tmp_path):
+    """--plant FILE: the node's trajectory is the in-process emulator's on that plant (not
+    the nominal one), and its --summary names the plant and its file."""
+    from plant_emulator.params import load_emulator
+
+    soft = tmp_path / "soft.yaml"  # the nominal plant with a far softer flex spring
+    soft.write_text("base: nominal.yaml\nflexibility: {stiffness: 3.0e5}\n")
+    summary = tmp_path / "emulator.json"
+    proc, endpoint = start_node(
+        "--mode", "lockstep", "--id", "pl1", "--plant", str(soft), "--summary", str(summary)
+    )
+    try:
+        assert "plant soft" in proc.stdout.readline(), proc.stderr.read()
+        session = zenoh.open(zenoh_config(connect=[endpoint]))
+        try:
+            deadline = time.monotonic() + 60
+            while not list(session.liveliness().get("crane/pl1/emulator/alive", timeout=0.5)):
+                assert time.monotonic() < deadline and proc.poll() is None, "node not up"
+
+            def get(name: str, args: dict) -> dict:
+                replies = list(
+                    session.get(f"crane/pl1/emulator/{name}", payload=json.dumps(args), timeout=10)
+                )
+                assert len(replies) == 1 and replies[0].ok is not None, name
+                return json.loads(replies[0].ok.payload.to_bytes())
+
+            get("reset", {"payload_mass": 100.0, "seed": 3})
+            remote = [get("step", {"commands": commands(k)}) for k in range(40)]
+        finally:
+            session.close()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    tips = {}
+    for name, params in (("soft", load_emulator(soft)), ("nominal", None)):
+        emu = CraneEmulator(params)
+        emu.reset(payload_mass=100.0, seed=3)
+        tips[name] = [list(emu.step(commands(k))[1].tip) for k in range(40)]
+    assert [r["truth"]["tip"] for r in remote] == tips["soft"]
+    assert tips["soft"] != tips["nominal"]
+    s = json.loads(summary.read_text())
+    assert s["plant"] == {"name": "soft", "file": str(soft.resolve())} and s["ticks"] == 40
+
+
+def test_an_unknown_plant_is_a_one_line_error_also_under_the_old_flag_name():
+    from plant_emulator.params import plant_names
+
+    for flag in ("--plant", "--config"):
+        r = subprocess.run(
+            [sys.executable, "-m", "runtime.cli", "emulator", flag, "labb"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 1, r.stderr
+        assert r.stderr == (
+            f"crane emulator: --plant: 'labb': no such plant: not one of "
+            f"{', '.join(plant_names())} and not a file\n"
+        )

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from plant_emulator.params import plant_names
+from runtime.apps.sim import TRUTH_CSV
 from runtime.core.telemetry import Telemetry, read_telemetry
 
 
@@ -51,6 +53,27 @@ def test_sim_writes_summary_and_every_tick(sim_run):
     err = t["path.x_ref_main"] - t["x_main"]
     assert np.max(np.abs(err)) == pytest.approx(s["actuators"]["main"]["max_abs_error"], rel=1e-5)
     assert set(np.unique(t["state"])) <= {0, 1}
+    assert s["plant"]["name"] == "nominal"  # the default plant, named with its file
+    assert s["plant"]["file"].endswith("config/emulator/nominal.yaml")
+    truth = read_telemetry(out / "truth.csv")
+    assert list(truth) == list(TRUTH_CSV) and len(truth["t"]) == n  # every tick
+    assert np.array_equal(truth["tip_z"], t["tip_z"])  # row k is the truth of tick k
+
+
+def test_sim_on_a_named_plant_from_the_command_line(tmp_path):
+    p = tmp_path / "p.yaml"
+    p.write_text("start: {main: 1.30, knuckle: 1.90}\npoints:\n  - {main: 1.32}\n")
+    out = tmp_path / "o"
+    r = crane("sim", str(p), "--out", str(out), "--plant", "lab", "--settle", "0.2")
+    assert r.returncode == 0, r.stderr
+    assert "on plant lab" in r.stdout
+    assert json.loads((out / "summary.json").read_text())["plant"]["name"] == "lab"
+    assert (out / "truth.csv").read_text().startswith(",".join(TRUTH_CSV) + "\n")
+    r = crane("sim", str(p), "--out", str(out), "--plant", "nowhere")
+    known = ", ".join(plant_names())
+    assert r.returncode == 1 and f"no such plant: not one of {known}" in r.stderr
+    r = crane("sim", str(p), "--out", str(out), "--settle", "61")
+    assert r.returncode == 2 and "expected seconds from 0 to 60, got '61'" in r.stderr
 
 
 def test_sim_refuses_a_bad_path_and_a_missing_controller(tmp_path):
@@ -115,6 +138,8 @@ def test_help_on_every_command():
     ):
         r = crane(cmd, "--help")
         assert r.returncode == 0 and "usage:" in r.stdout, cmd
+        if cmd in ("sim", "emulator", "hil"):
+            assert "--plant PLANT" in r.stdout, cmd
     assert crane("path", "start", "--help").returncode == 0
     assert crane().returncode == 2
 

@@ -18,7 +18,6 @@ from pathlib import Path
 
 from config import CONFIG_DIR, ConfigError, Section
 from contracts.hal import HalError
-from io_drivers.sim import SimHal
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import load_emulator, plant_names, resolve_plant
 from runtime.apps.sim import MAX_SIM_S, TruthRecorder
@@ -87,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    from io_drivers.sim import SimHal  # the sim backend: never imported at module level
+
     try:
         plant = resolve_plant(args.plant)
         params = load_emulator(plant)
