@@ -8,10 +8,10 @@ import sys
 
 COMMANDS = {
     "demo": "run the end-to-end demo and print its summary",
-    "emulator": "run the plant emulator node, Zenoh or CAN (crane emulator --help)",
+    "emulator": "run the plant emulator node (--plant NAME|FILE), Zenoh or CAN",
     "run": "run the controller runtime service from a run config (crane run --help)",
     "hil": "emulator and runtime as separate processes, supervised (crane hil --help)",
-    "sim": "the whole loop in one process, lockstep, as fast as the CPU allows",
+    "sim": "the whole loop in one process on a plant (--plant), lockstep, fast as the CPU",
     "path": "start or stop a path on the running runtime (crane path start NAME|FILE, path stop)",
     "estop": "emergency stop: all valves neutral at once, latched",
     "reset": "clear a latched fault or e-stop",

@@ -1,6 +1,6 @@
 # HIL without kernel CAN: CAN frames over python-can's udp_multicast bus. Run it only inside a
 # private network namespace holding nothing but loopback (see README, "HIL"): multicast must
-# never reach a real network.
+# never reach a real network. The emulated plant: `crane hil --plant NAME|FILE` (nominal).
 controller: ../controllers/path_p_ff.yaml
 crane_id: hmf1
 clock: realtime

@@ -1,4 +1,5 @@
 # SIL: the runtime here, the emulator node (`crane emulator`) in another process, over Zenoh.
+# The plant is the node's: `crane emulator --plant NAME|FILE` (or `crane hil --plant`).
 controller: ../controllers/path_p_ff.yaml
 crane_id: hmf1
 clock: realtime
