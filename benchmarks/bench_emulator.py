@@ -19,8 +19,9 @@ CHILD = r"""
 import sys, time
 t0 = time.perf_counter()
 from plant_emulator.model import CraneEmulator
+from plant_emulator.params import load_emulator
 from plant_emulator import kernel as K
-emu = CraneEmulator()
+emu = CraneEmulator(load_emulator(sys.argv[4]))
 emu.reset(pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0)
 emu.step([0.0] * 5)
 ready = time.perf_counter() - t0
@@ -41,9 +42,11 @@ print(ready, ticks * emu.params.tick_s / best)
 """
 
 
-def run(mode: str, ticks: int, repeats: int, env: dict | None = None) -> tuple[float, float]:
+def run(
+    mode: str, ticks: int, repeats: int, env: dict | None = None, plant: str = "nominal"
+) -> tuple[float, float]:
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, mode, str(ticks), str(repeats)],
+        [sys.executable, "-c", CHILD, mode, str(ticks), str(repeats), plant],
         capture_output=True,
         text=True,
         env={**os.environ, **(env or {})},
@@ -61,12 +64,16 @@ def main() -> None:
         p.unlink()
     cold, _ = run("kernel", 10, 1)
     warm, kernel_rtf = run("kernel", 1000, 5)
-    _, step_rtf = run("step", 1000, 5)
     _, plain_rtf = run("step", 5, 1, {"NUMBA_DISABLE_JIT": "1"})
     print(f"start-up incl. compile, empty cache : {cold:6.1f} s")
     print(f"start-up with numba's disk cache     : {warm:6.1f} s")
-    print(f"real-time factor, compiled kernel    : {kernel_rtf:6.0f}x   (goal >= 200x)")
-    print(f"real-time factor, compiled step()    : {step_rtf:6.0f}x   (kernel + truth + sensors)")
+    print(f"real-time factor, compiled kernel    : {kernel_rtf:6.0f}x   (nominal plant)")
+    for plant in ("nominal", "lab"):
+        _, step_rtf = run("step", 1000, 5, plant=plant)
+        print(
+            f"real-time factor, step(), {plant:8s}  : {step_rtf:6.0f}x   (goal >= 200x; kernel +"
+            " truth + sensors)"
+        )
     print(f"real-time factor, uncompiled step()  : {plain_rtf:6.2f}x")
     print(f"compiled / uncompiled                : {step_rtf / plain_rtf:6.0f}x")
 

@@ -111,6 +111,7 @@ from plant_emulator.layout import (
     P_I_MAIN,
     P_I_TEL,
     P_J_COL,
+    P_K_CONST,
     P_K_FLEX,
     P_KA,
     P_L1,
@@ -120,6 +121,7 @@ from plant_emulator.layout import (
     P_L5,
     P_L6,
     P_LS_MARGIN,
+    P_M_CONST,
     P_M_KNUCKLE,
     P_M_MAIN,
     P_M_PAY,
@@ -182,51 +184,24 @@ W_PS_TARGET = 39  # the supply pressure the pump is driving towards
 W_PC_TARGET = 40  # 4: the pressure each compensator is driving towards
 W_LAG_PUMP = 44  # per-tick factor 1 - exp(-h / tau_pump) (1 = no lag)
 W_LAG_COMP = 45  # per-tick factor 1 - exp(-h / tau_comp)
-N_WORK = 46
+W_CURVATURE = 46  # d2theta/dx2 of the main and knuckle linkages (see curvatures())
+N_WORK = 48
 BREAKAWAY_SHARE = 0.9  # elasto-plastic friction: below 0.9 Fc the bristles are purely elastic
 
 _FD = 1e-6  # step of the central difference for d2theta/dx2
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
-def linkage(x, p, i0):
-    """theta(x) and dtheta/dx of a cylinder linkage, Eq. 2.47-2.53 / 2.54-2.60 (exact).
-
-    Same formulas as control_blocks.kinematics.Linkage, with theta_c = theta_a - theta_b
-    expanded by the angle-difference identities so that only two arccosines remain.
-    """
-    a, b, c, d, f, g, off = p[i0], p[i0 + 1], p[i0 + 2], p[i0 + 3], p[i0 + 4], p[i0 + 5], p[i0 + 6]
-    cta = (a * a + c * c - b * b) / (2.0 * a * c)  # cos theta_a, Eq. 2.47
-    sta = math.sqrt(1.0 - cta * cta)
-    zb = min(max((a * a + d * d - x * x) / (2.0 * a * d), -1.0), 1.0)  # cos theta_b, Eq. 2.48
-    stb = math.sqrt(max(1.0 - zb * zb, 1e-12))
-    ctc = cta * zb + sta * stb  # cos(theta_a - theta_b), Eq. 2.49
-    stc = sta * zb - cta * stb
-    le = math.sqrt(c * c + d * d - 2.0 * c * d * ctc)  # Eq. 2.50
-    zd = min(max((le * le + g * g - f * f) / (2.0 * le * g), -1.0), 1.0)  # Eq. 2.51
-    ze = min(max((b * b + le * le - x * x) / (2.0 * b * le), -1.0), 1.0)  # Eq. 2.52
-    theta = math.acos(zd) + math.acos(ze) - off  # Eq. 2.53
-    dtb = x / (a * d * stb)
-    dle = -c * d * stc * dtb / le
-    dzd = (le * le - g * g + f * f) / (2.0 * le * le * g) * dle
-    dze = (le * le - b * b + x * x) / (2.0 * b * le * le) * dle - x / (b * le)
-    dtheta = -dzd / math.sqrt(max(1.0 - zd * zd, 1e-12)) - dze / math.sqrt(
-        max(1.0 - ze * ze, 1e-12)
-    )
-    return theta, dtheta
-
-
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
-def linkage_cs(x, p, i0):
+def linkage_cs(x, p, i0, j0):
     """cos theta, sin theta and dtheta/dx of a linkage, without an inverse trig function.
 
     theta = theta_d + theta_e - offset (Eq. 2.53 / 2.60) with cos theta_d and cos theta_e
     known, so cos and sin of theta follow from the angle-sum identities; the dynamics only
-    ever needs cos, sin and the derivative.
+    ever needs cos, sin and the derivative. ``j0``: the linkage's constants (cos and sin of
+    theta_a and of the offset), computed once.
     """
-    a, b, c, d, f, g, off = p[i0], p[i0 + 1], p[i0 + 2], p[i0 + 3], p[i0 + 4], p[i0 + 5], p[i0 + 6]
-    cta = (a * a + c * c - b * b) / (2.0 * a * c)
-    sta = math.sqrt(1.0 - cta * cta)
+    a, b, c, d, f, g = p[i0], p[i0 + 1], p[i0 + 2], p[i0 + 3], p[i0 + 4], p[i0 + 5]
+    cta, sta, co, so = p[j0], p[j0 + 1], p[j0 + 2], p[j0 + 3]
     zb = min(max((a * a + d * d - x * x) / (2.0 * a * d), -1.0), 1.0)
     stb = math.sqrt(max(1.0 - zb * zb, 1e-12))
     ctc = cta * zb + sta * stb
@@ -238,7 +213,6 @@ def linkage_cs(x, p, i0):
     se = math.sqrt(max(1.0 - ze * ze, 1e-12))
     c_de = zd * ze - sd * se  # cos(theta_d + theta_e)
     s_de = sd * ze + zd * se
-    co, so = math.cos(off), math.sin(off)
     dtb = x / (a * d * stb)
     dle = -c * d * stc * dtb / le
     dzd = (le * le - g * g + f * f) / (2.0 * le * le * g) * dle
@@ -247,12 +221,16 @@ def linkage_cs(x, p, i0):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def linkage2(x, p, i0):
-    """cos theta, sin theta, dtheta/dx and d2theta/dx2 (the last by a forward difference of
-    the first; it only enters the velocity-product term d2theta * x_dot^2)."""
-    c, s, d1 = linkage_cs(x, p, i0)
-    _, _, dp = linkage_cs(x + _FD, p, i0)
-    return c, s, d1, (dp - d1) / _FD
+def curvatures(y, P, wk):
+    """d2theta/dx2 of both linkages (a forward difference of dtheta/dx) into wk. It only
+    enters the velocity-product terms d2theta * x_dot^2, so advance() computes it once per
+    tick (the cylinders move under a millimetre in a tick) and rates() at every call."""
+    _, _, d1 = linkage_cs(y[S_Q + 1], P, P_MA, P_M_CONST)
+    _, _, dp = linkage_cs(y[S_Q + 1] + _FD, P, P_MA, P_M_CONST)
+    wk[W_CURVATURE] = (dp - d1) / _FD
+    _, _, d1 = linkage_cs(y[S_Q + 2], P, P_KA, P_K_CONST)
+    _, _, dp = linkage_cs(y[S_Q + 2] + _FD, P, P_KA, P_K_CONST)
+    wk[W_CURVATURE + 1] = (dp - d1) / _FD
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -402,8 +380,9 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     g = P[P_GRAVITY]
     ths, xm, xk, phi, xt = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3], y[S_Q + 4]
     ws, vm, vk, vphi, vt = y[S_V], y[S_V + 1], y[S_V + 2], y[S_V + 3], y[S_V + 4]
-    c1, s1, d1, dd1 = linkage2(xm, P, P_MA)
-    ck, sk, dk, ddk = linkage2(xk, P, P_KA)
+    c1, s1, d1 = linkage_cs(xm, P, P_MA, P_M_CONST)
+    ck, sk, dk = linkage_cs(xk, P, P_KA, P_K_CONST)
+    dd1, ddk = wk[W_CURVATURE], wk[W_CURVATURE + 1]
     c2, s2 = c1 * ck - s1 * sk, s1 * ck + c1 * sk  # a2 = theta_m + theta_k
     cp, sp = math.cos(phi), math.sin(phi)
     c3, s3 = c2 * cp - s2 * sp, s2 * cp + c2 * sp  # a3 = a2 + phi
@@ -983,6 +962,7 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
 @njit(cache=True, fastmath=True, error_model="numpy")
 def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """Continuous-time derivative of the whole state (for the offline reference solver)."""
+    curvatures(y, P, wk)
     dynamics(y, P, U, 0.0, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
     for i in range(dy.shape[0]):
         dy[i] = 0.0
@@ -1031,6 +1011,7 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         wk[W_LAG_CBV + c] = 1.0 - math.exp(-h / P[P_CYL + c * PCYL_STRIDE + K_TAU_CBV])
     wk[W_LAG_PUMP] = 1.0 - math.exp(-h / P[P_TAU_PUMP]) if P[P_TAU_PUMP] > 0.0 else 1.0
     wk[W_LAG_COMP] = 1.0 - math.exp(-h / P[P_TAU_COMP]) if P[P_TAU_COMP] > 0.0 else 1.0
+    curvatures(y, P, wk)
     for _ in range(n):
         substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
 
@@ -1038,8 +1019,8 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
 @njit(cache=True, fastmath=True, error_model="numpy")
 def rigid_tip(y, P):
     """Where the tip would be with the flex spring undeflected (Eq. 2.73-2.75, exact linkage)."""
-    c1, s1, _ = linkage_cs(y[S_Q + 1], P, P_MA)
-    ck, sk, _ = linkage_cs(y[S_Q + 2], P, P_KA)
+    c1, s1, _ = linkage_cs(y[S_Q + 1], P, P_MA, P_M_CONST)
+    ck, sk, _ = linkage_cs(y[S_Q + 2], P, P_KA, P_K_CONST)
     c2, s2 = c1 * ck - s1 * sk, s1 * ck + c1 * sk
     reach = P[P_L5] + y[S_Q + 4]
     r = -P[P_L1] + P[P_L3] * c1 - P[P_L4] * s1 + reach * c2 + P[P_L6] * s2

@@ -115,7 +115,11 @@ P_GRAVITY = 59
 P_FRICTION_ON = 60
 P_DP_CBV_RATED = 61
 P_TAU_COMP = 62  # pressure compensator lag (s); 0 = ideal
-P_CYL = 63
+# constants of the two linkages, computed once: cos and sin of theta_a (Eq. 2.47) and of the
+# offset (Eq. 2.53 / 2.60)
+P_M_CONST = 63  # main: cos theta_a, sin theta_a, cos offset, sin offset
+P_K_CONST = 67  # knuckle: the same
+P_CYL = 71
 # per-cylinder block, offset P_CYL + cylinder * PCYL_STRIDE
 K_AREA_A = 0
 K_AREA_B = 1
@@ -212,6 +216,14 @@ GLOBAL_PARAMS = (
     "friction_on",
     "dp_cbv_rated",
     "tau_comp",
+    "m_cta",
+    "m_sta",
+    "m_coff",
+    "m_soff",
+    "k_cta",
+    "k_sta",
+    "k_coff",
+    "k_soff",
 )
 CYL_PARAMS = (
     "area_a",

@@ -227,6 +227,11 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
         for key in ("a", "b", "c", "d", "f", "g"):
             v[prefix + key] = getattr(lk, key)
         v[prefix + "off"] = lk.offset
+        cta = (lk.a**2 + lk.c**2 - lk.b**2) / (2.0 * lk.a * lk.c)  # cos theta_a, Eq. 2.47
+        v[prefix + "_cta"] = cta
+        v[prefix + "_sta"] = math.sqrt(1.0 - cta * cta)
+        v[prefix + "_coff"] = math.cos(lk.offset)
+        v[prefix + "_soff"] = math.sin(lk.offset)
     oil.reject_unknown(
         (
             "bulk_modulus",

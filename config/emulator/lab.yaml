@@ -1,10 +1,40 @@
-# The "lab" plant: the nominal plant with the non-idealities of the seed's laboratory crane
-# switched on (TARGETS.md "Plants"). Only what differs from the nominal plant is written here;
-# everything else comes from the base file.
+# The "lab" plant: the nominal plant with the non-idealities of a real valve and crane
+# switched on, as the seed's laboratory crane had them (TARGETS.md "Plants"). Only what
+# differs from the nominal plant is written here; everything else comes from the base file.
+# The seed identifies few of these on its crane; each value says where it comes from, and
+# "assumption:" marks the ones chosen as typical of the component, with the reason.
 base: nominal.yaml
 
 cylinders:
-  # Paper A Table 5: the deadbands identified on the laboratory crane, per direction
-  slew: {deadband_out: 0.23, deadband_in: -0.26}
-  main: {deadband_out: 0.24, deadband_in: -0.22}
-  knuckle: {deadband_out: 0.21, deadband_in: -0.31}
+  # deadbands: Paper A Table 5, the ones identified on the laboratory crane, per direction.
+  # flow gains: Paper B's laboratory MIT-rule gains converged above A/Qmax out-stroke and
+  # below it in-stroke, in a ratio other than the area ratio (Sec. 6, Fig. 24): the valves
+  # deliver less than Qmax out and more in. assumption: -10 % / +10 % on the knuckle, a
+  # little less on the others (the seed identified only the knuckle).
+  # flow_progression: assumption: the progressive start of the flow curve that sectional
+  # mobile valves publish (fine metering near the deadband); 0.3 gives 15 % less flow than
+  # linear at half opening.
+  slew: {deadband_out: 0.23, deadband_in: -0.26, flow_gain_out: 0.95, flow_gain_in: 1.05,
+         flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
+  main: {deadband_out: 0.24, deadband_in: -0.22, flow_gain_out: 0.92, flow_gain_in: 1.08,
+         flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
+  knuckle: {deadband_out: 0.21, deadband_in: -0.31, flow_gain_out: 0.90, flow_gain_in: 1.10,
+            flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
+  # Paper F Table 6 for the telescope's deadbands; gains as the knuckle's (assumption)
+  telescope: {deadband_out: 0.33, deadband_in: -0.33, flow_gain_out: 0.90, flow_gain_in: 1.10,
+              flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
+  # leakage across the piston seals: assumption, 20 cm^3/min at 100 bar (a worn but
+  # serviceable seal); through the CBVs it shows as a slow drift of a held load
+
+valves:
+  dead_time_s: 0.02             # assumption: CAN-commanded valve electronics, 2 ticks
+  ramp_rate: 10.0               # assumption: the electronics' ramp, full stroke in 0.1 s
+  hysteresis: 0.03              # assumption: 3 % of full scale, typical of a PWM-driven
+                                # proportional solenoid with dither
+  compensator_time_constant: 0.015   # assumption: the compensator spool's response
+
+supply:
+  pump_time_constant: 0.08      # assumption: an LS pump's swash-plate response, 50-100 ms
+
+friction:
+  static_ratio: 1.3             # assumption: breakaway 1.3x Coulomb, as cylinder seals show
