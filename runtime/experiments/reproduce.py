@@ -71,7 +71,7 @@ TIP = ("alpha_true", "beta_true", "tip_x", "tip_y", "slew_true")
 TS = 0.01
 PLANTS = ("nominal", "lab")  # TARGETS.md "Plants": every row on both
 JOBS = min(2, os.cpu_count() or 1)  # the dev VM's two cores
-MAX_VARIANTS = 100  # each variant runs every row: about 1 min of one core per variant
+MAX_VARIANTS = 100  # each variant runs every row: about 2 min of one core per variant
 
 
 # ---- plants ---------------------------------------------------------------------------------
@@ -256,7 +256,7 @@ def b1_target(kind: str) -> str:
             f"RMS error after convergence >= {100 * B1_LAB_CUT:.0f} % lower than the fixed gain's"
         )
     return (
-        "the fixed gain is ideal here: RMS error after convergence not worse than its "
+        "RMS error after convergence not worse than the fixed gain's, which is ideal here "
         f"(at most +{100 * B1_NOT_WORSE:.0f} %)"
     )
 
@@ -1012,7 +1012,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plants is not None and not 1 <= args.plants <= MAX_VARIANTS:
         return refuse(
             f"--plants needs 1 <= N <= {MAX_VARIANTS}, got {args.plants} (each variant runs "
-            "every row asked for: about a minute of one core per variant for all four)"
+            "every row asked for: about 2 min of one core per variant for all four)"
         )
     if args.jobs < 1:
         return refuse(f"--jobs needs J >= 1, got {args.jobs}")
