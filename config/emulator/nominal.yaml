@@ -64,7 +64,8 @@ cylinders:
     deadband_out: 0.24          # Paper A Table 5
     deadband_in: -0.22
     cbv: single                 # Paper A sec. 2: single CBV on main, on the load-holding side a
-    cbv_crack: [220.0e5, 0.0]   # assumption: 1.55x the largest static load pressure (141 bar)
+    cbv_crack: [270.0e5, 0.0]   # assumption: 1.3x the largest static load pressure (207 bar:
+                                # 581 kg, main retracted, knuckle and telescope out)
     cbv_pilot_ratio: 3.0        # assumption: a low ratio keeps lowering stable
     dead_volume: [0.001, 0.001]
     # assumption: the port draining the load-holding side a through the single CBV has a
