@@ -27,6 +27,13 @@ def emu():
     return CraneEmulator()
 
 
+@pytest.fixture(scope="module", params=["nominal", "lab"])
+def any_emu(request):
+    """Each shipped plant, for the PLANT_MODEL.md checks that apply to both (the lab plant's
+    valve is not Qmax u: its velocity checks are in test_plant_physics.py)."""
+    return CraneEmulator(load_emulator(request.param))
+
+
 def expected_velocity(emu, name, u):
     cyl = emu.params.cylinder(name)
     if u > 0:
@@ -73,29 +80,29 @@ def test_slew_velocity_follows_the_valve(emu, u):
     assert v == pytest.approx(expected_velocity(emu, "slew", u), rel=0.02)
 
 
-def test_booms_hold_with_closed_spools(emu):
+def test_booms_hold_with_closed_spools(any_emu):
     """Counterbalance valves hold 581 kg: drift below 1 mm in 10 s on every cylinder."""
-    emu.reset(pose={"main": 1.40, "knuckle": 1.70, "telescope": 3.5}, payload_mass=581.0)
-    start = dict(emu.truth().actuators)
+    any_emu.reset(pose={"main": 1.40, "knuckle": 1.70, "telescope": 3.5}, payload_mass=581.0)
+    start = dict(any_emu.truth().actuators)
     for _ in range(1000):
-        truth = emu.step([0, 0, 0, 0, 0])[1]
+        truth = any_emu.step([0, 0, 0, 0, 0])[1]
     for name in ("main", "knuckle", "telescope"):
         assert abs(truth.actuators[name] - start[name]) < 1e-3
     # and after a motion the valves close and the load is held again
     for _ in range(200):
-        emu.step([0, -0.6, 0, 0, 0])
+        any_emu.step([0, -0.6, 0, 0, 0])
     for _ in range(50):
-        emu.step([0, 0, 0, 0, 0])
-    held = emu.truth().actuators["main"]
+        any_emu.step([0, 0, 0, 0, 0])
+    held = any_emu.truth().actuators["main"]
     for _ in range(1000):
-        truth = emu.step([0, 0, 0, 0, 0])[1]
+        truth = any_emu.step([0, 0, 0, 0, 0])[1]
     assert abs(truth.actuators["main"] - held) < 1e-3
 
 
-def test_pendulum_period(emu):
+def test_pendulum_period(any_emu):
     """Released at 0.1 rad with the booms held: period 2 pi sqrt(Lw / g) within 0.5 %."""
-    emu.reset(payload_mass=62.5, wire_length=2.0, alpha=0.1)
-    alpha = np.array([emu.step([0, 0, 0, 0, 0])[1].alpha for _ in range(1500)])
+    any_emu.reset(payload_mass=62.5, wire_length=2.0, alpha=0.1)
+    alpha = np.array([any_emu.step([0, 0, 0, 0, 0])[1].alpha for _ in range(1500)])
     t = np.arange(1, 1501) * TICK
     ups = [
         t[i] - alpha[i] * TICK / (alpha[i + 1] - alpha[i])
@@ -129,13 +136,13 @@ def test_energy_is_conserved_without_damping_and_with_blocked_valves():
 
 
 @pytest.mark.parametrize("xt", [1.5, 2.5, 3.5, 4.5])
-def test_tip_eigenfrequency_follows_eq_3_57(emu, xt):
+def test_tip_eigenfrequency_follows_eq_3_57(any_emu, xt):
     """Load impulse with 581 kg: the tip frequency within 20 % of Eq. 3.57 (6-9 rad/s)."""
-    emu.reset(
+    any_emu.reset(
         pose={"main": 1.35, "knuckle": 1.75, "telescope": xt}, payload_mass=581.0, wire_length=1.0
     )
-    emu.wind_gust([0.0, 0.0, -3000.0], 0.05)
-    z = np.array([emu.step([0, 0, 0, 0, 0])[1].tip[2] for _ in range(400)])
+    any_emu.wind_gust([0.0, 0.0, -3000.0], 0.05)
+    z = np.array([any_emu.step([0, 0, 0, 0, 0])[1].tip[2] for _ in range(400)])
     z = z[50:] - np.mean(z[200:])
     spec = np.abs(np.fft.rfft(z * np.hanning(len(z)), 8192))
     w = np.fft.rfftfreq(8192, TICK) * 2 * math.pi
@@ -144,12 +151,12 @@ def test_tip_eigenfrequency_follows_eq_3_57(emu, xt):
     assert measured == pytest.approx(0.11 * xt**2 - 1.716 * xt + 11.63, rel=0.20)
 
 
-def test_static_tip_deflection_with_581_kg_is_a_few_centimetres(emu):
+def test_static_tip_deflection_with_581_kg_is_a_few_centimetres(any_emu):
     pose = {"main": 1.43, "knuckle": 1.85, "telescope": 2.0}  # end of the Paper F path
-    emu.reset(pose=pose, payload_mass=0.0)
-    t0 = emu.truth()
-    emu.reset(pose=pose, payload_mass=581.0)
-    t1 = emu.truth()
+    any_emu.reset(pose=pose, payload_mass=0.0)
+    t0 = any_emu.truth()
+    any_emu.reset(pose=pose, payload_mass=581.0)
+    t1 = any_emu.truth()
     sag = (t1.tip_rigid[2] - t1.tip[2]) - (t0.tip_rigid[2] - t0.tip[2])
     assert 0.02 < sag < 0.10  # the seed measured 56.8 mm there
 
@@ -175,7 +182,8 @@ def test_fixed_step_agrees_with_the_tight_tolerance_reference(emu):
 _UNCOMPILED = """
 import json, sys
 from plant_emulator.model import CraneEmulator
-emu = CraneEmulator(payload_range=(200.0, 200.0))
+from plant_emulator.params import load_emulator
+emu = CraneEmulator(load_emulator(sys.argv[1]), payload_range=(200.0, 200.0))
 emu.reset(pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0, alpha=0.05)
 for k in range(40):
     emu.step([0.6, 0.7, -0.6, 0.5, 0.2] if k < 25 else [0.0] * 5)
@@ -183,15 +191,20 @@ print(json.dumps(emu.y.tolist()))
 """
 
 
-def test_compiled_and_uncompiled_kernels_agree():
+@pytest.mark.parametrize("plant", ["nominal", "lab"])
+def test_compiled_and_uncompiled_kernels_agree(plant):
     """The same code with numba disabled gives the same state after 40 ticks (rtol 1e-7)."""
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     proc = subprocess.run(
-        [sys.executable, "-c", _UNCOMPILED], capture_output=True, text=True, env=env, timeout=900
+        [sys.executable, "-c", _UNCOMPILED, plant],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
     )
     assert proc.returncode == 0, proc.stderr
     plain = np.array(json.loads(proc.stdout))
-    emu = CraneEmulator(payload_range=(200.0, 200.0))
+    emu = CraneEmulator(load_emulator(plant), payload_range=(200.0, 200.0))
     emu.reset(
         pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0, alpha=0.05
     )
@@ -206,30 +219,30 @@ def test_too_large_a_step_is_refused_with_a_clear_message():
         CraneEmulator(step_s=0.005)
 
 
-def test_supply_loss_stops_motion_and_the_load_is_held(emu):
-    emu.reset(pose={"main": 1.3}, payload_mass=581.0)
+def test_supply_loss_stops_motion_and_the_load_is_held(any_emu):
+    any_emu.reset(pose={"main": 1.3}, payload_mass=581.0)
     for _ in range(100):
-        emu.step([0, 0.8, 0, 0, 0])
-    emu.supply_loss(True)
+        any_emu.step([0, 0.8, 0, 0, 0])
+    any_emu.supply_loss(True)
     for _ in range(50):
-        emu.step([0, 0.8, 0, 0, 0])
-    x = emu.truth().actuators["main"]
+        any_emu.step([0, 0.8, 0, 0, 0])
+    x = any_emu.truth().actuators["main"]
     for _ in range(300):
-        truth = emu.step([0, 0.8, 0, 0, 0])[1]
+        truth = any_emu.step([0, 0.8, 0, 0, 0])[1]
     assert abs(truth.actuators["main"] - x) < 1e-3
-    emu.supply_loss(False)
+    any_emu.supply_loss(False)
 
 
-def test_stuck_valve_ignores_commands(emu):
-    emu.reset()
+def test_stuck_valve_ignores_commands(any_emu):
+    any_emu.reset()
     for _ in range(30):
-        emu.step([0, 0.6, 0, 0, 0])
-    emu.valve_stuck("main")
-    spool = emu.truth().spools["main"]
+        any_emu.step([0, 0.6, 0, 0, 0])
+    any_emu.valve_stuck("main")
+    spool = any_emu.truth().spools["main"]
     for _ in range(30):
-        truth = emu.step([0, -0.6, 0, 0, 0])[1]
+        truth = any_emu.step([0, -0.6, 0, 0, 0])[1]
     assert truth.spools["main"] == spool
-    emu.valve_stuck("main", False)
+    any_emu.valve_stuck("main", False)
 
 
 def test_sensors_are_seeded_and_faults_switch_at_run_time():
