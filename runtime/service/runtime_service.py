@@ -335,6 +335,9 @@ class RuntimeService:
             }
             out["energy_j"] = self.hal.truth.energy_drawn
         out["hal"] = self.hal.counters()
+        plant = getattr(self.hal, "plant", None)  # a sim HAL says which plant it ran
+        if isinstance(plant, dict):
+            out["plant"] = plant
         return out
 
     def close(self) -> list[str]:
