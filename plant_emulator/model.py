@@ -370,6 +370,14 @@ class CraneEmulator:
             else:
                 y[sb + L.C_PA] = base_p
                 y[sb + L.C_PB] = (base_p * cyl.area_a - need) / cyl.area_b
+            held = max(y[sb + L.C_PA], y[sb + L.C_PB])
+            if held > self.P[L.P_P_RELIEF]:  # beyond the crane's load chart here
+                side = "a" if y[sb + L.C_PA] > y[sb + L.C_PB] else "b"
+                raise ValueError(
+                    f"reset: the crane cannot hold {m_pay:g} kg at this pose: the {cyl.name} "
+                    f"cylinder's side {side} would need {held / 1e5:.0f} bar, above the "
+                    f"{self.P[L.P_P_RELIEF] / 1e5:.0f} bar relief"
+                )
         # supply and compensators start where they settle with the spools closed
         ps = self.P[L.P_STANDBY] if self.P[L.P_SUPPLY_MODE] < 0.5 else self.P[L.P_P_CONST]
         y[L.S_PS] = min(ps, self.P[L.P_P_RELIEF])

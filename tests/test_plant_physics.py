@@ -253,10 +253,20 @@ def test_the_main_cbv_holds_every_static_load_with_margin():
     for xm in np.linspace(crane["main"].lower, crane["main"].upper, 5):
         for xk in np.linspace(crane["knuckle"].lower, crane["knuckle"].upper, 5):
             for xt in (1.2, 4.7):
-                emu.reset(pose={"main": xm, "knuckle": xk, "telescope": xt}, payload_mass=581.0)
+                try:
+                    emu.reset(pose={"main": xm, "knuckle": xk, "telescope": xt}, payload_mass=581.0)
+                except ValueError:  # beyond the load chart: no static pressure to hold
+                    continue
                 worst = max(worst, emu.y[L.S_CYL + 1 * L.CYL_STRIDE + L.C_PA])
     crack = emu.params.cylinder("main").crack_a
     assert 150e5 < worst < crack / 1.3, worst
+
+
+def test_a_pose_the_crane_cannot_hold_is_refused_at_reset():
+    """Knuckle folded, telescope out, 581 kg: holding it needs about 600 bar on the knuckle's
+    rod side. The emulator refuses to start there rather than start from an impossible state."""
+    with pytest.raises(ValueError, match=r"cannot hold 581 kg.*knuckle cylinder's side b.*relief"):
+        _nominal().reset(pose={"main": 1.21, "knuckle": 1.17, "telescope": 4.7}, payload_mass=581.0)
 
 
 def test_the_telescope_centre_of_mass_lies_in_the_knuckle_boom():
