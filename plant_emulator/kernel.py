@@ -1026,3 +1026,15 @@ def rigid_tip(y, P):
     r = -P[P_L1] + P[P_L3] * c1 - P[P_L4] * s1 + reach * c2 + P[P_L6] * s2
     z = P[P_L2] + P[P_L3] * s1 + P[P_L4] * c1 + reach * s2 - P[P_L6] * c2
     return math.cos(y[S_Q]) * r, math.sin(y[S_Q]) * r, z
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def swing_in_slew_frame(alpha, beta, theta_s):
+    """World-frame swing angles (Eq. 2.101) to the angles a boom-mounted IMU reports: alpha
+    radial, beta tangential, in the slew frame."""
+    ux = math.sin(alpha)
+    uy = math.cos(alpha) * math.sin(beta)
+    uz = -math.cos(alpha) * math.cos(beta)
+    c, s = math.cos(theta_s), math.sin(theta_s)
+    sx, sy = c * ux + s * uy, -s * ux + c * uy
+    return math.asin(max(min(sx, 1.0), -1.0)), math.atan2(sy, -uz)

@@ -447,14 +447,7 @@ class CraneEmulator:
 
 def swing_in_slew_frame(alpha: float, beta: float, theta_s: float) -> tuple[float, float]:
     """World-frame swing angles (Eq. 2.101) to the angles a boom-mounted IMU reports."""
-    ux, uy, uz = (
-        math.sin(alpha),
-        math.cos(alpha) * math.sin(beta),
-        -math.cos(alpha) * math.cos(beta),
-    )
-    c, s = math.cos(theta_s), math.sin(theta_s)
-    sx, sy = c * ux + s * uy, -s * ux + c * uy
-    return math.asin(max(min(sx, 1.0), -1.0)), math.atan2(sy, -uz)
+    return K.swing_in_slew_frame(alpha, beta, theta_s)
 
 
 def energy_terms(emu: CraneEmulator) -> dict[str, float]:
