@@ -9,16 +9,22 @@ lockstep simulation (``block_when_full``) the loop waits for the writer instead.
 Format: CSV with one header line, one row per tick, SI units; ``state`` is 0 IDLE,
 1 RUNNING, 2 STOPPING, 3 FAULT, 4 ESTOP. ``pandas.read_csv(path)`` or
 ``numpy.genfromtxt(path, delimiter=",", names=True)`` read it directly.
+
+Other formats (MCAP, ``runtime.service.mcap_writer``) are sinks: objects with ``write(block)``
+(the rows drained, a 2-D array in column order) and ``close()``, called on the writer thread
+after the CSV, so the loop never waits for them and the core imports none of their libraries.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -39,6 +45,14 @@ def create_exclusive(path: Path) -> int:
 def create_truncating(path: Path) -> int:
     """A file for writing, emptied if it exists (for simulations, which can be rerun)."""
     return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+
+
+class Sink(Protocol):
+    """Another recording of the same rows (MCAP), fed by the writer thread."""
+
+    def write(self, block: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class Telemetry:
@@ -76,6 +90,18 @@ class Telemetry:
         self._last_sync = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._sinks: list[Sink] = []
+
+    def add_sink(self, sink: Sink) -> None:
+        """Record the rows into ``sink`` as well (before ``start``); a sink that fails is a
+        telemetry failure like a CSV write (reported, the loop latches FAULT) and is closed."""
+        if self._thread is not None:
+            raise RuntimeError("add sinks before start()")
+        self._sinks.append(sink)
+
+    @property
+    def sinks(self) -> tuple[Sink, ...]:
+        return tuple(self._sinks)
 
     @property
     def enabled(self) -> bool:
@@ -169,6 +195,14 @@ class Telemetry:
                     self._sync()
         else:
             self.written += len(block)
+        for sink in list(self._sinks):
+            try:
+                sink.write(block)
+            except Exception as exc:  # a broken second format must not stop the CSV
+                self._sinks.remove(sink)
+                self._fail(f"telemetry: {type(sink).__name__}: {type(exc).__name__}: {exc}"[:300])
+                with contextlib.suppress(Exception):
+                    sink.close()
         if self._publish is not None:
             for row in block:  # the live state at the tick rate: every row, not just the last
                 try:
@@ -217,6 +251,15 @@ class Telemetry:
             self._sync()
             os.close(self._fd)
             self._fd = None
+        errors = []
+        for sink in self._sinks:  # each closed, whatever the one before did
+            try:
+                sink.close()
+            except Exception as exc:
+                errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
+        self._sinks.clear()
+        if errors:
+            raise OSError("; ".join(errors)[:300])
 
 
 def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:

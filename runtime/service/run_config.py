@@ -6,6 +6,7 @@ Every key is checked on load; an error names the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import re
 from pathlib import Path
 
@@ -29,13 +30,25 @@ class RunConfig:
     hal: Section
     zenoh_listen: list[str] = dataclasses.field(default_factory=lambda: [DEFAULT_RUNTIME_ENDPOINT])
     zenoh_extra: dict = dataclasses.field(default_factory=dict)
+    # telemetry.csv always; "mcap": telemetry.mcap besides it (runtime.service.mcap_writer)
+    telemetry_format: str = "csv"
 
 
 def load_run_config(path: str | Path) -> RunConfig:
     path = Path(path)
     root = Section(load_yaml(path), path)
     root.reject_unknown(
-        ("controller", "crane_id", "clock", "hal", "rt", "scheduler", "zenoh", "description")
+        (
+            "controller",
+            "crane_id",
+            "clock",
+            "hal",
+            "rt",
+            "scheduler",
+            "zenoh",
+            "telemetry",
+            "description",
+        )
     )
     ref = root.string("controller")
     ctrl_path = path.parent / ref
@@ -96,6 +109,7 @@ def load_run_config(path: str | Path) -> RunConfig:
     except (OSError, ValueError) as exc:  # a file name the OS refuses
         raise z.error("auth", f"cannot use the credentials files: {exc}") from None
     return RunConfig(
+        telemetry_format=_telemetry_format(root),
         file=str(path),
         controller=controller,
         crane_id=crane_id,
@@ -104,3 +118,21 @@ def load_run_config(path: str | Path) -> RunConfig:
         zenoh_listen=listen,
         zenoh_extra=extra,
     )
+
+
+TELEMETRY_FORMATS = ("csv", "mcap")
+
+
+def _telemetry_format(root: Section) -> str:
+    """``telemetry: {format: csv | mcap}``; mcap needs its extra, checked now, not mid-run."""
+    if not root.has("telemetry"):
+        return "csv"
+    t = root.section("telemetry")
+    t.reject_unknown(("format",))
+    fmt = t.string("format", "csv", choices=TELEMETRY_FORMATS)
+    if fmt == "mcap" and importlib.util.find_spec("mcap") is None:
+        raise t.error(
+            "format",
+            "mcap needs the optional 'mcap' dependencies (pip install 'crane-runtime[mcap]')",
+        )
+    return fmt
