@@ -236,7 +236,8 @@ def test_crane_run_bad_arguments_are_one_line_errors(args, code, message):
     [
         (["--out", "/proc/nope"], 1, "cannot record into /proc/nope"),
         (["--out", ""], 1, "--out needs a folder name"),
-        (["--settle", "nan"], 2, "expected finite seconds"),
+        (["--settle", "nan"], 2, "expected seconds from 0 to 60"),
+        (["--settle", "61"], 2, "expected seconds from 0 to 60"),
         (["--payload-mass", "inf"], 2, "expected a finite number"),
     ],
 )
