@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint format bench reproduce clean
+.PHONY: demo test test-vcan vcan-provision lint format bench reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,10 +15,22 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/crane demo
 
-test: $(STAMP)
+# The vcan HIL tests run on their own, verbose, so the output names each check they made.
+test: $(STAMP) vcan-provision
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/pytest
+	$(BIN)/pytest --ignore=tests/test_vcan_socketcan.py
+	$(BIN)/pytest -v -rs tests/test_vcan_socketcan.py
+
+# The vcan HIL tests alone: SocketCAN on this host, else a PREEMPT_RT guest under qemu
+# (about 4 minutes on a 2-core machine without KVM, most of it the emulated guest).
+test-vcan: $(STAMP) vcan-provision
+	$(BIN)/pytest -v -rs tests/test_vcan_socketcan.py
+
+# Debian packages the vcan guest needs (qemu, the RT kernel, busybox, can-utils), as root;
+# never fails: without them the vcan tests skip and say what is missing.
+vcan-provision:
+	-sh deploy/vcan-guest-provision.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -91,15 +91,25 @@ def checks() -> list[dict]:
         "the socketcan HAL cannot open: use the zenoh or sim backend, "
         "or udp_multicast in a private netns",
     )
-    for net in sorted(Path("/sys/class/net").glob("*")):
-        if _read(str(net / "type")) == "280":  # ARPHRD_CAN
-            state = _read(str(net / "operstate"))
-            add(
-                f"CAN interface {net.name}",
-                state in ("up", "unknown"),
-                state,
-                f"bring it up (deploy/vcan-setup.sh, or ip link set {net.name} up type can ...)",
-            )
+    can_nets = [
+        n for n in sorted(Path("/sys/class/net").glob("*")) if _read(str(n / "type")) == "280"
+    ]
+    for net in can_nets:  # ARPHRD_CAN: can0, vcan0, ...
+        state = _read(str(net / "operstate"))
+        add(
+            f"CAN interface {net.name}",
+            state in ("up", "unknown"),  # vcan has no carrier: its operstate is "unknown"
+            state,
+            f"bring it up (deploy/vcan-setup.sh, or ip link set {net.name} up type can ...)",
+        )
+    if not can_nets:  # say so, rather than print nothing about the interfaces
+        add(
+            "CAN interfaces",
+            False,
+            "none",
+            "the socketcan HAL has no channel: deploy/vcan-setup.sh vcan0 for HIL, "
+            "or bring up can0 on the target",
+        )
     return out
 
 

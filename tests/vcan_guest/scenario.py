@@ -79,8 +79,10 @@ def run_config(
         base["hal"]["can"]["log"] = str(out / "hal.log")
     # an emulated guest stalls now and then: catch up rather than fault on 5 overruns in a row
     base["scheduler"] = {"overrun_policy": "catch_up", "max_consecutive_overruns": 100}
-    # SCHED_FIFO and mlockall as on the target (the guest's kernel is PREEMPT_RT, we are root)
-    base["rt"] = {"enabled": True, "priority": 80, "lock_memory": True, "cpus": []}
+    # SCHED_FIFO as on the target, so the other processes' start-up cannot starve the loop;
+    # no mlockall: in an emulated guest it pages in every mapped library over 9p (seconds in
+    # which the HAL reads nothing)
+    base["rt"] = {"enabled": True, "priority": 80, "lock_memory": False, "cpus": []}
     base["zenoh"] = {"listen": [f"tcp/127.0.0.1:{port}"]}  # loopback only
     path = out / "run.yaml"
     path.write_text(yaml.safe_dump(base))
@@ -162,6 +164,9 @@ class Scenario:
         a = self.args
         devices = self.spawn(
             [
+                # SCHED_FIFO below the runtime's: the devices keep their rate while the
+                # runtime and the operator's client start (Python imports are slow in here)
+                *(["chrt", "-f", "50"] if a.rt_devices else []),
                 PY,
                 str(HERE / "devices.py"),
                 *("--summary", str(self.out / "devices.json")),
@@ -313,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--command-timeout", type=float, default=0.1, help="the valves' watchdog")
     ap.add_argument("--period-ms", type=float, default=10.0, help="runtime and device period")
     ap.add_argument("--freeze-s", type=float, default=0.6, help="how long the runtime stops")
+    ap.add_argument("--rt-devices", action="store_true", help="devices at SCHED_FIFO 50")
     ap.add_argument("--hal-log", action="store_true", help="the runtime's HAL logs too")
     ap.add_argument("--quiet", action="store_true", help="no frames of sensors the chain skips")
     args = ap.parse_args(argv)

@@ -1,0 +1,342 @@
+"""HIL over a real SocketCAN stack: vcan0 in a PREEMPT_RT kernel, python-can's socketcan.
+
+The emulated valve modules and sensors (plant_emulator/can_face.py on the ideal-actuator plant,
+tests/vcan_guest/devices.py) and the runtime (`crane run`, config/run/hil_vcan.yaml's HAL) run
+as two processes exchanging only CAN frames on vcan0, which deploy/vcan-setup.sh brings up;
+candump (can-utils) records the bus. tests/vcan_guest/scenario.py drives it as an operator
+would. Where this host's kernel has SocketCAN (and we are root) it runs here; elsewhere
+(these machines) in Debian's real-time kernel booted under qemu by virtme-ng, once for this
+module, the host's filesystem shared read-only and only the test's folder writable. The tests
+below judge what the run left there: candump's log, the runtime's summary and telemetry, the
+devices' counters, `crane doctor --json`.
+
+In the emulated guest the CPU is about 40x slower than the host (no KVM here), too slow for 15
+Python-encoded frames every 10 ms, so the guest runs the same loop slowed down 5x: a 50 ms
+period for the runtime and the devices, the valves' watchdog 0.5 s instead of 0.1 s, a sensor
+MISSING after 50 periods of 10 ms. Timing there means nothing; what is checked is behaviour.
+The 10 ms/100 ms figures themselves are tested in logical time in tests/test_can.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from vcan_guest.boot import PROVISION, guest_reason, host_socketcan_reason, run_guest
+
+from contracts.can_frames import Counters, FrameError, MessageMap, checksum
+from runtime.core.telemetry import read_telemetry
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "tests" / "vcan_guest" / "scenario.py"
+TIME_LIMIT_S = 540  # the whole run, boot included: the vcan part stays within 10 minutes
+# A host with SocketCAN runs at the real rates; the emulated guest 5x slowed down (see above).
+HOST_ARGS = ["--stale-periods", "10", "--command-timeout", "0.1", "--freeze-s", "0.6"]
+GUEST_ARGS = ["--period-ms", "50", "--command-timeout", "0.5", "--stale-periods", "50"]
+GUEST_ARGS += ["--freeze-s", "0.8", "--quiet", "--hal-log", "--rt-devices"]
+HOST_ARGS += ["--hal-log"]
+
+HOST_REASON = host_socketcan_reason()
+GUEST_REASON = guest_reason() if HOST_REASON is not None else None
+MODE = "host" if HOST_REASON is None else "guest" if GUEST_REASON is None else None
+WHY_NOT = f"{HOST_REASON}; {GUEST_REASON} (run {PROVISION} as root)"
+# CI sets this: there the tests must run, a skip would hide that the set-up broke
+REQUIRED = os.environ.get("CRANE_VCAN_REQUIRED") == "1"
+
+pytestmark = pytest.mark.skipif(MODE is None and not REQUIRED, reason=WHY_NOT)
+
+MM = MessageMap()
+VALVE_CMD = {0x200 + i: s for i, s in enumerate(("Slew", "Main", "Knuckle", "Telescope", "Winch"))}
+VALVE_STATUS = {0x280 + i: s for i, s in enumerate(VALVE_CMD.values())}
+VALVE_HEARTBEAT = {0x710 + i: s for i, s in enumerate(VALVE_CMD.values())}
+VALVE_RESET = 0x2F0
+STROKE_MAIN, STROKE_KNUCKLE = 0x181, 0x182
+
+
+@dataclass
+class Frame:
+    t: float
+    id: int
+    data: bytes
+
+    def decode(self) -> dict:
+        return MM.decode(_msg(self))[1]
+
+    @property
+    def counter(self) -> int:
+        return self.data[6] & 0xF  # AliveCounter: bits 48-51 in every periodic message
+
+
+def _msg(f: Frame):
+    import can
+
+    return can.Message(arbitration_id=f.id, data=f.data, is_extended_id=False)
+
+
+def read_log(path: Path) -> list[Frame]:
+    """A candump -L (or python-can .log) file: '(time) iface ID#DATA [dir]' per line."""
+    out = []
+    for line in path.read_text().splitlines():
+        m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)", line)
+        if m:
+            out.append(Frame(float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
+    return out
+
+
+@dataclass
+class VcanRun:
+    mode: str
+    out: Path
+    meta: dict
+    events: dict
+    args: dict = field(default_factory=dict)
+
+    def json(self, name: str) -> dict:
+        return json.loads((self.out / name).read_text())
+
+    def step(self, name: str, nth: int = 0) -> dict:
+        found = [s for s in self.events["steps"] if s["step"] == name]
+        assert len(found) > nth, f"no step {name!r} in events.json"
+        return found[nth]
+
+    @property
+    def frames(self) -> list[Frame]:
+        return read_log(self.out / "candump.log")
+
+
+@pytest.fixture(scope="module")
+def vcan(tmp_path_factory) -> VcanRun:
+    if MODE is None:
+        pytest.fail(f"CRANE_VCAN_REQUIRED=1 but the vcan tests cannot run: {WHY_NOT}")
+    out = tmp_path_factory.mktemp("vcan")
+    if MODE == "host":
+        proc = subprocess.run(
+            [sys.executable, str(SCENARIO), "--out", str(out), *HOST_ARGS],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=TIME_LIMIT_S,
+        )
+        meta = {"scenario_rc": proc.returncode, "timed_out": False, "boot_s": 0.0}
+    else:
+        meta = run_guest(out, GUEST_ARGS, TIME_LIMIT_S)
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    print(f"\nvcan run ({MODE}) in {out}: {json.dumps(meta)}")
+    events = json.loads((out / "events.json").read_text()) if (out / "events.json").exists() else {}
+    return VcanRun(MODE, out, meta, events, events.get("args", {}))
+
+
+def _tail(p: Path, n: int = 3000) -> str:
+    return p.read_text()[-n:] if p.exists() else f"({p.name} missing)"
+
+
+def test_the_scenario_ran_every_step_within_its_time(vcan):
+    detail = "\n".join(
+        f"--- {f}\n{_tail(vcan.out / f)}"
+        for f in ("scenario.log", "runtime.log", "devices.err", "guest.log", "vng.log")
+    )
+    assert not vcan.meta["timed_out"], f"over {TIME_LIMIT_S} s\n{detail}"
+    assert vcan.meta["scenario_rc"] == 0, f"{vcan.events.get('error')}\n{detail}"
+    assert vcan.events["done"] is True
+
+
+def test_the_kernel_is_preempt_rt_in_the_guest(vcan):
+    facts = vcan.events["facts"]
+    if vcan.mode == "host":
+        pytest.skip("ran on this host's own kernel (SocketCAN here): no guest to check")
+    assert "PREEMPT_RT" in facts["kernel_version"] and facts["sys_kernel_realtime"] == "1"
+    assert facts["euid"] == 0
+
+
+def test_vcan_setup_script_brought_vcan0_up(vcan):
+    assert vcan.step("vcan-setup")["rc"] == 0
+    text = (vcan.out / "vcan-setup.txt").read_text()
+    assert re.search(r"vcan0: <[^>]*\bUP\b", text), text  # administratively up
+    assert "link/can" in text and re.search(r"^\s+vcan\b", text, re.M), text  # a vcan device
+
+
+def test_crane_doctor_reports_preempt_rt_socketcan_and_vcan0(vcan):
+    checks = {c["check"]: c for c in vcan.json("doctor.json")}
+    facts = vcan.events["facts"]
+    rt = facts["sys_kernel_realtime"] == "1" or "PREEMPT_RT" in facts["kernel_version"]
+    assert checks["PREEMPT_RT kernel"]["ok"] is rt
+    assert ("PREEMPT_RT" in checks["PREEMPT_RT kernel"]["found"]) is rt
+    if vcan.mode == "guest":
+        assert rt  # Debian's -rt kernel
+    assert checks["SocketCAN"] == {**checks["SocketCAN"], "ok": True, "found": "available"}
+    assert checks["CAN interface vcan0"]["ok"] is True, checks.get("CAN interface vcan0")
+    assert checks["CAN interface vcan0"]["found"] in ("up", "unknown")  # vcan reports unknown
+
+
+def test_both_sides_spoke_socketcan_on_vcan0(vcan):
+    dev = vcan.json("devices.json")
+    assert dev["bus"] == "socketcan channel 'vcan0'"
+    run_cfg = (vcan.out / "run.yaml").read_text()
+    assert "interface: socketcan" in run_cfg and "channel: vcan0" in run_cfg
+    ids = {f.id for f in vcan.frames}
+    assert set(VALVE_CMD) <= ids  # the runtime's commands crossed the kernel's CAN stack
+    assert {0x180, STROKE_MAIN, STROKE_KNUCKLE} | set(VALVE_STATUS) <= ids  # and the devices'
+
+
+def test_valves_send_boot_up_heartbeat_first_then_operational(vcan):
+    frames = vcan.frames
+    for hb_id, section in VALVE_HEARTBEAT.items():
+        states = [f.decode()["NmtState"] for f in frames if f.id == hb_id]
+        assert states[0] == 0, section  # boot-up, once
+        assert len(states) > 10 and set(states[1:]) == {5}, section  # then operational
+        status = [f.decode()["State"] for f in frames if f.id == 0x280 + hb_id - 0x710]
+        assert status[0] == 3, section  # booting before the boot-up heartbeat ...
+        assert 0 in status, section  # ... then ok
+
+
+def test_the_runtime_sends_every_valve_a_command_every_tick(vcan):
+    frames = vcan.frames
+    summary = vcan.json("summary.json")
+    ticks = summary["timing"]["ticks"]
+    dev = vcan.json("devices.json")["valves"]
+    for cmd_id, section in VALVE_CMD.items():
+        cmds = [f for f in frames if f.id == cmd_id]
+        # one per tick, plus one per safe-state request (fault, e-stop, shutdown)
+        assert ticks <= len(cmds) <= ticks + 20, (section, ticks, len(cmds))
+        c = Counters()
+        jumps = sum(not c.check(section, f.counter) for f in cmds)
+        assert jumps == 0, section  # no command lost between the runtime and the kernel
+        valve = dev[section.lower()]
+        assert valve["rejected"] == 0, section
+        assert valve["commands"] >= ticks - 20, section  # the device took them
+
+
+def _watchdog_window(vcan) -> tuple[float, float, float]:
+    """(time of SIGSTOP, of SIGCONT, of the ValveReset frame)."""
+    stop = vcan.step("SIGSTOP runtime")["t"]
+    cont = vcan.step("SIGCONT runtime")["t"]
+    resets = [f.t for f in vcan.frames if f.id == VALVE_RESET and f.t > cont]
+    assert resets, "no ValveReset frame after the freeze"
+    return stop, cont, resets[0]
+
+
+def test_valve_watchdog_latches_when_commands_stop_and_holds_until_valve_reset(vcan):
+    timeout = float(vcan.args["command_timeout"])
+    stop, _cont, reset_t = _watchdog_window(vcan)
+    frames = vcan.frames
+    for cmd_id, section in VALVE_CMD.items():
+        last_cmd = max(f.t for f in frames if f.id == cmd_id and f.t < stop + 0.05)
+        status = [(f.t, f.decode()) for f in frames if f.id == 0x280 + cmd_id - 0x200]
+        first_fault = next(t for t, s in status if s["State"] == 1 and t > last_cmd)
+        # not before the watchdog's time without a command (the device's clock lags the bus)
+        assert first_fault - last_cmd >= timeout, section
+        held = [s for t, s in status if first_fault <= t < reset_t]
+        assert held and all(s["State"] == 1 and s["FaultCode"] == 1 for s in held), section
+        # commands came again (the runtime resumed) while the fault stayed latched
+        assert any(first_fault < f.t < reset_t for f in frames if f.id == cmd_id), section
+        after = [s["State"] for t, s in status if t > reset_t]
+        assert after and after[-1] == 0 and 0 in after[:5], section  # cleared by the reset
+    dev = vcan.json("devices.json")["valves"]
+    assert all(v["timeouts"] + v["timeouts_after_disable"] >= 1 for v in dev.values())
+
+
+def test_the_runtime_faults_on_the_valve_fault_and_an_operator_reset_sends_valve_reset(vcan):
+    fault = vcan.step("valve fault")["status"]
+    assert "command timeout" in fault["fault"] and fault["state"] == "FAULT"
+    _stop, cont, _reset = _watchdog_window(vcan)
+    reset_frames = [f for f in vcan.frames if f.id == VALVE_RESET and f.t > cont]
+    assert reset_frames[0].decode()["Section"] == 15  # every section
+    ok_replies = [s for s in vcan.events["steps"] if s["step"] == "reset" and s["ok"]]
+    assert ok_replies, "the operator reset was never accepted"
+    after = vcan.step("after reset")["status"]
+    assert after["fault"] is None and after["state"] == "IDLE" and after["hal_faults"] == []
+    reasons = [f["reason"] for f in vcan.json("summary.json")["faults"]]
+    assert any("reports a fault: command timeout" in r for r in reasons), reasons
+
+
+def test_a_silent_sensor_reads_missing_and_the_valves_are_neutral_in_that_tick(vcan):
+    stale = float(vcan.args["stale_periods"]) * 0.010  # Stroke_Knuckle's DBC period: 10 ms
+    summary = vcan.json("summary.json")
+    missing = [f for f in summary["faults"] if "sensor knuckle_stroke missing" in f["reason"]]
+    assert len(missing) == 1, summary["faults"]
+    k = missing[0]["tick"]
+    tel = read_telemetry(vcan.out / "run" / "telemetry.csv")
+    row = {int(t): i for i, t in enumerate(tel["tick"])}
+    i = row[k]
+    assert tel["state"][i - 1] == 1  # RUNNING (path B) in the tick before
+    assert tel["state"][i] == 3  # FAULT in the tick that read MISSING ...
+    for u in ("u_slew", "u_main", "u_knuckle"):
+        assert tel[u][i] == 0.0  # ... and what it sent the valves was neutral
+    assert any(tel[u][i - 1] != 0.0 for u in ("u_slew", "u_main", "u_knuckle"))
+    frames = vcan.frames
+    silenced = vcan.step("device", nth=2)
+    assert silenced["command"] == "stop_sensor Stroke_Knuckle"
+    last = max(f.t for f in frames if f.id == STROKE_KNUCKLE)
+    assert not [f for f in frames if f.id == STROKE_KNUCKLE and f.t > silenced["t"] + 1.0]
+    cmds = [(f.t, f.decode()) for f in frames if f.id == 0x202 and f.t > last]
+    first_neutral = next(t for t, s in cmds if s["Mode"] == 0)
+    assert first_neutral - last >= stale  # not MISSING before its staleness ...
+    assert all(s["Mode"] == 0 and s["Setpoint"] == 0 for t, s in cmds if t >= first_neutral)
+
+
+def test_a_bad_crc_and_a_counter_jump_are_rejected_counted_and_never_get_in(vcan):
+    injected = {i["kind"]: i for i in vcan.json("devices.json")["injected"]}
+    assert {"bad_crc", "counter_jump"} <= set(injected)
+    hal_frames = read_log(vcan.out / "hal.log")  # every frame the runtime's HAL read, in order
+    # what the HAL should have refused, recounted from its own log: bad CRCs and counter jumps
+    expected, bad_crc, jumps_main = 0, [], []
+    counters = Counters()
+    for f in hal_frames:
+        if f.id in VALVE_CMD or f.id == VALVE_RESET:
+            continue  # its own transmissions, logged too
+        try:
+            name, sig = MM.decode(_msg(f))
+        except FrameError as exc:
+            expected += 1
+            if exc.reason == "checksum":
+                bad_crc.append(f)
+            continue
+        if "AliveCounter" in sig and not counters.check(name, int(sig["AliveCounter"])):
+            expected += 1
+            if name == "Stroke_Main":
+                jumps_main.append(f)
+    assert len(bad_crc) == 1 and bad_crc[0].id == STROKE_MAIN
+    assert bad_crc[0].data.hex() == injected["bad_crc"]["data"]
+    assert bad_crc[0].data[7] != checksum(STROKE_MAIN, bad_crc[0].data)
+    jump_t = injected["counter_jump"]["t"]
+    assert [f for f in jumps_main if abs(f.t - jump_t) < 1.0], "the injected jump was not refused"
+    summary = vcan.json("summary.json")
+    assert summary["hal"]["rejected"] == expected  # each refused frame counted, no other
+    assert vcan.step("path A done")["status"]["fault"] is None  # refused frames: no fault
+    # the bad frame's position (0.25 m off) never reached the chain
+    bad_pos = int.from_bytes(bad_crc[0].data[0:4], "little", signed=True) / 1e6
+    tel = read_telemetry(vcan.out / "run" / "telemetry.csv")
+    assert min(abs(x - bad_pos) for x in tel["x_main"]) > 0.1
+
+
+def test_the_candump_log_decodes_with_cantools(vcan):
+    log = vcan.out / "candump.log"
+    with log.open() as f:
+        proc = subprocess.run(
+            [sys.executable, "-m", "cantools", "decode", str(ROOT / "contracts" / "crane.dbc")],
+            stdin=f,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={**os.environ, "MPLCONFIGDIR": str(vcan.out)},
+        )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (vcan.out / "decoded.txt").write_text(proc.stdout)
+    frames = vcan.frames
+    known = [f for f in frames if MM.name_of(f.id) is not None]
+    decoded = re.findall(r"^\(\d+\.\d+\) vcan0 [0-9A-F]+#[0-9A-F]* ::\s*(\w+)\(", proc.stdout, re.M)
+    assert len(decoded) == len(known) == len(frames)  # every frame on the bus is in the DBC
+    names = set(decoded)
+    for name in ("ValveCmd_Main", "ValveStatus_Main", "Heartbeat_Valve_Main", "ValveReset"):
+        assert name in names
+    assert re.search(r"ValveReset\(\s*Section: 15", proc.stdout)
+    # the latched watchdog fault, by the DBC's value names
+    fault = r"ValveStatus_Knuckle\([^)]*State: Fault,\s*FaultCode: CommandTimeout"
+    assert re.search(fault, proc.stdout)
+    assert re.search(r"Heartbeat_Valve_Main\(\s*NmtState: 0", proc.stdout)  # boot-up
