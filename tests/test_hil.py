@@ -94,7 +94,12 @@ def test_hil_over_udp_multicast_in_a_private_network_namespace(tmp_path, sim_ref
     check(proc, run, emu, sim_reference)
 
 
-@pytest.mark.skipif(kernel_can_reason() is not None, reason=str(kernel_can_reason()))
+# The whole demo path at 10 ms with the numba emulator, on this host's own kernel CAN; where
+# there is none, tests/test_vcan_socketcan.py runs the CAN path over vcan0 in a PREEMPT_RT guest.
+@pytest.mark.skipif(
+    kernel_can_reason() is not None,
+    reason=f"{kernel_can_reason()} (tests/test_vcan_socketcan.py covers vcan0 in a guest kernel)",
+)
 def test_hil_over_vcan0(tmp_path, sim_reference):
     if os.geteuid() != 0:
         pytest.skip("creating vcan0 needs root")
