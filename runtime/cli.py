@@ -20,6 +20,8 @@ COMMANDS = {
     "plot": "PNG figures of a run folder (crane plot RUN_DIR)",
     "doctor": "report this machine's real-time and CAN capabilities",
     "reproduce": "run the seed's scenarios on the emulator and print the comparison table",
+    "hmi": "the operator HMI in the browser: live state, plots, paths, e-stop (--listen)",
+    "router": "a Zenoh router in front of several cranes' runtimes (--connect each)",
 }
 CLIENT = ("path", "estop", "reset", "status", "paths")
 # command -> (module, function), imported only when the command is run, so the controller's
@@ -33,10 +35,20 @@ ENTRY = {
     "plot": ("runtime.apps.plot", "main"),
     "doctor": ("runtime.apps.doctor", "main"),
     "reproduce": ("runtime.experiments.reproduce", "main"),
+    "hmi": ("runtime.apps.hmi", "main"),
+    "router": ("runtime.apps.router", "main"),
     **dict.fromkeys(CLIENT, ("runtime.apps.client", "main")),
 }
 # the top-level package a command misses -> the extra of pyproject.toml that brings it
-EXTRAS = {"numba": "emulator", "msgpack": "emulator", "matplotlib": "tools", "scipy": "tools"}
+EXTRAS = {
+    "numba": "emulator",
+    "msgpack": "emulator",
+    "matplotlib": "tools",
+    "scipy": "tools",
+    "starlette": "hmi",
+    "uvicorn": "hmi",
+    "mcap": "mcap",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,5 +1,11 @@
 """Operator commands: `crane path start|stop`, `crane estop`, `crane reset`, `crane status`,
 `crane paths`. Each is one Zenoh query to crane/<id>/runtime/<command> and prints the reply.
+``--all`` (status, estop, reset): every crane whose runtime is seen alive at the endpoint (a
+`crane router` in front of several runtimes, or several ``--connect``), each by its exact key.
+
+The session is in Zenoh's client mode: an operator tool is a leaf, and client mode is the one
+that a router routes for (a peer behind a router sees nothing on zenoh 1.10) while a runtime,
+a peer, serves it directly just the same.
 
 Exit codes: 0 done, 1 refused, no runtime answering or the session not accepted, 2 bad usage
 (a malformed endpoint, an unreadable password file). ``--json`` prints the
@@ -12,12 +18,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 import sys
 import time
 from pathlib import Path
 
 from config.bus import DEFAULT_RUNTIME_ENDPOINT, endpoint_problem, key, zenoh_config
+
+CRANE_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")  # as a run config's crane_id
 
 QUERY_TIMEOUT_S = 5.0
 JOIN_TIMEOUT_S = 3.0  # the link may take a moment to come up after open
@@ -60,22 +69,54 @@ def join_error(connect: list[str]) -> str:
     return f"could not join: authentication refused or no runtime at {eps}"
 
 
+_CLIENT = {"mode": "client"}
+
+
 class Client:
     def __init__(self, crane_id: str, connect: list[str], extra: dict | None = None) -> None:
         import zenoh
 
         self.crane_id = crane_id
         self.connect = connect
-        self.session = zenoh.open(zenoh_config(connect=connect, extra=extra))
-        self._checked = False
+        extra = extra or {}
+        self.mode = "client"
+        try:
+            self.session = zenoh.open(zenoh_config(connect=connect, extra=_CLIENT | extra))
+        except zenoh.ZError:
+            # client mode needs its link at open; a peer session opens anyway and keeps
+            # trying, so request() can tell "nobody there" from "credentials refused"
+            self.mode = "peer"
+            self.session = zenoh.open(zenoh_config(connect=connect, extra=extra))
+        self._checked: set[str] = set()
+
+    def linked(self) -> bool:
+        """Is a link up now (to a runtime or a router)?"""
+        info = self.session.info
+        return bool(list(info.peers_zid()) or list(info.routers_zid()))
 
     def _joined(self) -> bool:
         deadline = time.monotonic() + JOIN_TIMEOUT_S
-        while not list(self.session.info.peers_zid()):
+        while not self.linked():
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.05)
         return True
+
+    def cranes(self, timeout_s: float = 1.0) -> tuple[list[str] | None, str]:
+        """The crane ids whose runtime is alive here, sorted; (None, why) when not joined."""
+        if not self._joined():
+            return None, join_error(self.connect)
+        ids: set[str] = set()
+        deadline = time.monotonic() + timeout_s
+        while True:  # tokens may arrive just after the link, and one by one through a router
+            for r in self.session.liveliness().get("crane/*/runtime/alive", timeout=0.5):
+                if r.ok is not None:
+                    parts = str(r.ok.key_expr).split("/")
+                    if len(parts) == 4 and CRANE_ID.fullmatch(parts[1]):
+                        ids.add(parts[1])
+            if time.monotonic() > deadline:
+                return sorted(ids), ""
+            time.sleep(0.1)
 
     def _runtime_alive(self, base: str) -> bool:
         deadline = time.monotonic() + 1.0
@@ -85,10 +126,13 @@ class Client:
             if time.monotonic() > deadline:
                 return False
 
-    def request(self, name: str, args: dict | None = None) -> tuple[bool, dict]:
-        """(ok, reply); ok False with an 'error' when refused or nobody answers."""
-        base = key(self.crane_id, "runtime")
-        if not self._checked:
+    def request(
+        self, name: str, args: dict | None = None, crane_id: str | None = None
+    ) -> tuple[bool, dict]:
+        """(ok, reply); ok False with an 'error' when refused or nobody answers. ``crane_id``:
+        another crane than the client's own (through a router)."""
+        base = key(crane_id or self.crane_id, "runtime")
+        if base not in self._checked:
             if not self._joined():
                 return False, {"error": join_error(self.connect), "no_runtime": True}
             if not self._runtime_alive(base):
@@ -97,7 +141,7 @@ class Client:
                     f"{base} (another crane id, or this identity may not see the runtime)",
                     "no_runtime": True,
                 }
-            self._checked = True
+            self._checked.add(base)
         replies = list(
             self.session.get(
                 f"{base}/{name}", payload=json.dumps(args or {}), timeout=QUERY_TIMEOUT_S
@@ -122,8 +166,17 @@ class Client:
         self.session.close()
 
 
-def _common(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--id", default="hmf1", help="crane id (keys crane/<id>/runtime/...)")
+ALL = ("status", "estop", "reset")  # the commands that take --all
+
+
+def _common(ap: argparse.ArgumentParser, every: bool = False) -> None:
+    ap.add_argument("--id", help="crane id (keys crane/<id>/runtime/...; default hmf1)")
+    if every:
+        ap.add_argument(
+            "--all",
+            action="store_true",
+            help="every crane whose runtime is alive at the endpoint (a crane router)",
+        )
     ap.add_argument("--connect", action="append", default=[], help="Zenoh endpoint of the runtime")
     ap.add_argument("--json", action="store_true", help="print the reply as JSON")
     ap.add_argument("--user", help="Zenoh user name (deployments with authentication)")
@@ -162,7 +215,39 @@ def _credentials(args: argparse.Namespace) -> dict:
 
 def _client(args: argparse.Namespace) -> Client:
     """The session to the runtime; UsageError for bad arguments."""
-    return Client(args.id, _connect(args), _credentials(args))
+    if getattr(args, "all", False) and args.id:
+        raise UsageError("give --id or --all, not both")
+    return Client(args.id or "hmf1", _connect(args), _credentials(args))
+
+
+def request_all(client: Client, name: str, args: dict | None = None) -> tuple[dict, str]:
+    """``name`` to every crane alive at the client's endpoint, all at once (an e-stop to one
+    crane that does not answer must not delay the others): ({id: (ok, reply)}, why none)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    ids, why = client.cranes()
+    if ids is None:
+        return {}, why
+    if not ids:
+        return {}, f"no runtime is alive at {', '.join(client.connect)}"
+    with ThreadPoolExecutor(len(ids)) as pool:
+        futures = {i: pool.submit(client.request, name, args, i) for i in ids}
+    return {i: f.result() for i, f in futures.items()}, ""
+
+
+def _print_all(command: str, results: dict) -> None:
+    for cid, (ok, r) in results.items():
+        if not ok:
+            print(f"{cid}: {command} failed: {r.get('error')}")
+        elif command == "status":
+            line = f"{cid}: {r['state']}"
+            if r.get("path"):
+                line += f"  path {r['path']} {100 * r['progress']:.1f} %"
+            if r.get("fault"):
+                line += f"  fault: {r['fault']}"
+            print(line)
+        else:
+            print(f"{cid}: {r.get('message', 'ok')} ({r.get('state', '?')})")
 
 
 def _print_status(s: dict) -> None:
@@ -192,9 +277,9 @@ def main(command: str, argv: list[str]) -> int:
         _common(stop)
     elif command == "status":
         ap.add_argument("--watch", action="store_true", help="refresh every 0.5 s until Ctrl-C")
-        _common(ap)
+        _common(ap, every=True)
     else:
-        _common(ap)
+        _common(ap, every=command in ALL)
     args = ap.parse_args(argv)
     import zenoh
 
@@ -222,6 +307,19 @@ def main(command: str, argv: list[str]) -> int:
             name, req = "path_stop", {}
         else:
             name, req = command, {}
+        while getattr(args, "all", False):
+            results, why = request_all(client, name, req)
+            if args.json:
+                print(json.dumps({cid: r for cid, (_, r) in results.items()}))
+            elif why:
+                print(f"crane {command}: {why}", file=sys.stderr)
+            else:
+                _print_all(command, results)
+            ok = bool(results) and all(ok for ok, _ in results.values())
+            if not (command == "status" and args.watch and results):
+                return 0 if ok else 1
+            time.sleep(0.5)
+            print()
         while True:
             ok, reply = client.request(name, req)
             if args.json:
