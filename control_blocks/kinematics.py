@@ -11,6 +11,12 @@ stretched-out line, so for about 18 % of the poses over the strokes both elbows 
 them and the position alone cannot say which is meant: pass ``near`` (the current pose), or
 get elbow-up, the seed's choice (Eq. 2.37). A tip no pose within the strokes reaches raises
 ``Unreachable`` naming the stroke and the excess.
+
+With the telescope as a fourth actuator (Paper F sec. 3): ``tip_of_strokes`` (actuator and
+forward kinematics, Eq. 3-4, 22-28) and ``strokes_of_tip`` (inverse kinematics with x_t held,
+Eq. 5-21, then the exact inverse actuator kinematics) work in cylinder lengths, as the static
+deflection compensator of Fig. 14 does; ``telescope_of_tip`` resolves the redundancy the other
+way (main held, knuckle and telescope solved).
 """
 
 from __future__ import annotations
@@ -101,21 +107,26 @@ class Linkage:
         dte = -dze / math.sqrt(1 - ze * ze)  # 2.67
         return dtd + dte  # 2.68
 
-    def x_exact(self, theta: float) -> float:
+    def x_exact(self, theta: float, guess: float | None = None) -> float:
         """Exact inverse actuator kinematics: solve theta(x) = theta on the stroke.
 
         theta(x) rises monotonically over the stroke and its derivative is known (Eq. 2.68),
         so Newton's method converges in a few steps; each step is kept inside a bracket that
         bisection shrinks whenever Newton would leave it, so it cannot diverge. (A plain
         root finder, not scipy's brentq: the controller should not import scipy for this.)
+        ``guess`` (a cylinder length within the stroke, e.g. the last tick's answer) starts
+        Newton there instead of at the linear interpolation: two or three steps in the loop.
         """
-        lo, hi = self.theta(self.x_min), self.theta(self.x_max)
+        lo, hi = self.theta_range
         if not lo <= theta <= hi:
             raise ValueError(
                 f"joint angle {theta:.6g} rad is outside the stroke range [{lo:.6g}, {hi:.6g}]"
             )
         a, b = self.x_min, self.x_max
-        x = a + (b - a) * (theta - lo) / (hi - lo) if hi > lo else a
+        if guess is not None and a < guess < b:
+            x = guess
+        else:
+            x = a + (b - a) * (theta - lo) / (hi - lo) if hi > lo else a
         for _ in range(100):
             r = self.theta(x) - theta
             if r > 0.0:
@@ -319,6 +330,53 @@ class CraneGeometry:
             elif delta > 0.0 or not solutions:  # stretched out: the two branches are one
                 solutions.append((th_m, th_k))
         return solutions, reasons
+
+    # ---- actuator space with the telescope (Paper F Fig. 14) ----
+    def tip_of_strokes(self, x_m: float, x_k: float, x_t: float) -> tuple[float, float]:
+        """Tip (x, z) in the boom plane from the main and knuckle cylinder lengths and the
+        telescope extension: actuator kinematics (Paper F Eq. 22-28, thesis Eq. 2.47-2.60),
+        then forward kinematics with the telescope (Paper F Eq. 3-4)."""
+        return self.forward_planar(self.main.theta(x_m), self.knuckle.theta(x_k), x_t)
+
+    def strokes_of_tip(
+        self,
+        x_tip: float,
+        z_tip: float,
+        x_t: float,
+        near: tuple[float, float] | None = None,
+    ) -> tuple[float, float]:
+        """(x_m, x_k) that put the tip at (x_tip, z_tip) with the telescope at ``x_t``: the
+        inverse kinematics with the telescope held (Paper F Eq. 5-21, the redundancy resolved
+        as the seed does: x_t fixed, main and knuckle solved), then the exact inverse actuator
+        kinematics (``Linkage.x_exact``; the seed's Eq. 29 fit is ``x_poly``).
+
+        ``near``: the (x_m, x_k) the crane is at (or the last answer); of the poses within the
+        strokes the one nearest it in joint angles is taken (elbow-up without it, Eq. 11-12),
+        and Newton starts from it. Raises ``Unreachable`` naming the stroke and the excess.
+        """
+        near_q = None
+        if near is not None:
+            near_q = (self.main.theta(near[0]), self.knuckle.theta(near[1]))
+        th_m, th_k = self.inverse_planar(x_tip, z_tip, x_t, near=near_q)
+        g_m, g_k = (None, None) if near is None else near
+        return self.main.x_exact(th_m, g_m), self.knuckle.x_exact(th_k, g_k)
+
+    def telescope_of_tip(self, x_tip: float, z_tip: float, th_m: float) -> tuple[float, float]:
+        """(theta_k, x_t) that put the tip at (x_tip, z_tip) with the main boom held at
+        ``th_m``: the other way to resolve the redundancy of Paper F sec. 3.3 (the telescope
+        moves, the main boom stays). From Eq. 3-4, the tip seen from the knuckle joint is
+        (l5 + x_t, -l6) turned by theta_m + theta_k, so x_t = sqrt(|v|^2 - l6^2) - l5 and
+        theta_m + theta_k = atan2(v) + atan2(l6, l5 + x_t). The strokes are not checked here.
+        """
+        cm, sm = math.cos(th_m), math.sin(th_m)
+        vx = x_tip + self.l1 - self.l3 * cm + self.l4 * sm  # knuckle joint to tip, Eq. 3
+        vz = z_tip - self.l2 - self.l3 * sm - self.l4 * cm  # Eq. 4
+        r2 = vx * vx + vz * vz - self.l6 * self.l6
+        if r2 <= 0.0:
+            raise Unreachable(f"tip ({x_tip:.6g}, {z_tip:.6g}) m is too close to the knuckle joint")
+        arm = math.sqrt(r2)
+        th_mk = math.atan2(vz, vx) + math.atan2(self.l6, arm)
+        return th_mk - th_m, arm - self.l5
 
     # ---- velocity kinematics ----
     def jacobian_3d(self, th_s: float, th_m: float, th_k: float, x_t: float = 0.0) -> np.ndarray:
