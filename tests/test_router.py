@@ -34,12 +34,12 @@ def crane(*args, timeout=60):
     )
 
 
-def run_config(folder: Path, crane_id: str, ep: str, extra: str = "") -> Path:
+def run_config(folder: Path, crane_id: str, ep: str, extra: str = "", auth: str = "") -> Path:
     cfg = folder / f"run-{crane_id}.yaml"
     cfg.write_text(
         f"controller: {CONFIG_DIR}/controllers/path_p_ff.yaml\n"
         f"crane_id: {crane_id}\nclock: realtime\n"
-        f'zenoh:\n  listen: ["{ep}"]\n'
+        f'zenoh:\n  listen: ["{ep}"]\n' + (f"  auth: {auth}\n" if auth else "") + ""
         "hal: {backend: sim}\n"
         # as the SIL configs: a shared VM stalls processes for a while at times
         "scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 100}\n" + extra
@@ -50,10 +50,12 @@ def run_config(folder: Path, crane_id: str, ep: str, extra: str = "") -> Path:
 class Runtime:
     """`crane run` on the in-process plant, serving operators at its own endpoint."""
 
-    def __init__(self, folder: Path, crane_id: str, extra: str = "", args=()) -> None:
+    def __init__(
+        self, folder: Path, crane_id: str, extra: str = "", args=(), auth: str = ""
+    ) -> None:
         self.id = crane_id
         self.ep = f"tcp/127.0.0.1:{free_port()}"
-        self.cfg = run_config(folder, crane_id, self.ep, extra)
+        self.cfg = run_config(folder, crane_id, self.ep, extra, auth)
         self.out = folder / f"out-{crane_id}"
         self.proc = subprocess.Popen(
             [*CRANE, "run", "--config", str(self.cfg), "--out", str(self.out), *args],

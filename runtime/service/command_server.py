@@ -2,7 +2,8 @@
 
 Queries (JSON payload, one reply each: ok with a message, or an error saying why; a refused
 command changes nothing): path_start {name} or {yaml, source}, path_stop, estop, reset,
-set_param {block, param, value}, status, paths. Publication: state, every tick. Liveliness
+set_param {block, param, value}, status, paths. Publication: state, every tick (with the hook's
+swing angles imu_alpha, imu_beta where the HAL has them). Liveliness
 token: alive. The README has the table.
 
 Every payload is decoded against its schema in ``contracts.operator`` before anything acts
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import queue
 import sys
 import threading
@@ -40,6 +42,7 @@ HEARTBEAT_TIMEOUT_S = 5.0  # a server thread silent this long has stopped servin
 QUEUED_MAX_S = 2.0  # a request that waited longer for the server is answered, not executed
 _BEAT_S = 0.1
 _QUEUE = 64  # pending requests; beyond that a request is answered "busy" at once
+SWING_CHANNELS = ("imu_alpha", "imu_beta")  # in the live state too (crane hmi plots them)
 
 
 class CommandServer:
@@ -54,6 +57,7 @@ class CommandServer:
         self._estops: queue.Queue = queue.Queue(_QUEUE)
         self._stop = threading.Event()
         self._beats = {"commands": time.monotonic(), "estop": time.monotonic()}
+        self._swing = [c for c in SWING_CHANNELS if c in service.hal.channels]
         self._pub = session.declare_publisher(
             f"{self.base}/state", congestion_control=zenoh.CongestionControl.DROP
         )
@@ -78,6 +82,15 @@ class CommandServer:
             t.start()
 
     def publish(self, message: dict) -> None:
+        """The live state (on the telemetry writer thread, never the loop's), with the hook's
+        swing angles where the HAL measures them: the newest reading, at most a tick or two
+        newer than the row, which is nothing on a live plot."""
+        if self._swing:
+            reading = self.service.io.reading
+            values = reading.values if reading is not None else {}
+            for ch in self._swing:
+                v = values.get(ch)
+                message[ch] = v if isinstance(v, float) and math.isfinite(v) else None
         self._pub.put(json.dumps(message))
 
     # ---- supervision ----

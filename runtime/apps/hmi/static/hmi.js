@@ -1,0 +1,252 @@
+// crane hmi: one event stream from the HMI server (20 Hz: live state samples + status),
+// commands as JSON POSTs that the server validates and sends over Zenoh. The e-stop button
+// is never disabled; a lost connection is said at the top of the page.
+"use strict";
+
+const WINDOW_S = 20;          // seconds of history on the plots
+const RENDER_MS = 50;         // plots redrawn at most this often
+const $ = (id) => document.getElementById(id);
+const hmi = {
+  crane: null, cranes: {}, es: null, lastMsg: 0, lastSample: 0, snap: null,
+  buf: null, plots: null, axes: [], valves: [], dirty: false, lastRender: 0,
+  stats: { messages: 0, renders: 0, samples: 0, since: performance.now() },
+};
+window.hmiStats = hmi.stats;
+
+function fmt(v, d = 3) { return (v === null || v === undefined || Number.isNaN(v)) ? "-" : Number(v).toFixed(d); }
+
+async function post(url, body) {
+  const r = await fetch(url, {
+    method: "POST", headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body || {}), keepalive: true, cache: "no-store",
+  });
+  let j; try { j = await r.json(); } catch (e) { j = { ok: false, error: `HTTP ${r.status}` }; }
+  return j;
+}
+
+function showReply(what, j) {
+  const el = $("reply");
+  el.className = j.ok ? "" : "err";
+  el.textContent = `${what}: ` + (j.ok ? (j.message || "ok") : (j.error || "refused"));
+}
+
+async function command(name, body) {
+  if (!hmi.crane) { showReply(name, { ok: false, error: "no crane selected" }); return; }
+  try { showReply(name, await post(`/api/${encodeURIComponent(hmi.crane)}/${name}`, body)); }
+  catch (e) { showReply(name, { ok: false, error: `the HMI server is unreachable (${e})` }); }
+}
+
+async function estop(all) {
+  const url = (all || !hmi.crane) ? "/api/estop_all" : `/api/${encodeURIComponent(hmi.crane)}/estop`;
+  try { showReply(all ? "E-STOP ALL" : "E-STOP", await post(url, {})); }
+  catch (e) {
+    showReply("E-STOP", { ok: false, error: `NOT DELIVERED: the HMI server is unreachable (${e}). Use the crane's own e-stop.` });
+  }
+}
+
+$("estop").addEventListener("click", () => estop(false));
+$("estop-all").addEventListener("click", () => estop(true));
+$("stop").addEventListener("click", () => command("path_stop", {}));
+$("reset").addEventListener("click", () => command("reset", {}));
+
+async function loadPaths() {
+  const ul = $("paths");
+  ul.textContent = "";
+  if (!hmi.crane) return;
+  try {
+    const r = await fetch(`/api/${encodeURIComponent(hmi.crane)}/paths`, { cache: "no-store" });
+    const j = await r.json();
+    if (!j.ok) { ul.textContent = j.error || "paths unavailable"; return; }
+    for (const p of j.paths) {
+      const li = document.createElement("li");
+      const name = document.createElement("span"); name.textContent = p;
+      const b = document.createElement("button");
+      b.textContent = "start"; b.className = "path-start"; b.dataset.path = p; b.type = "button";
+      b.addEventListener("click", () => command("path_start", { name: p }));
+      li.append(name, b); ul.append(li);
+    }
+  } catch (e) { ul.textContent = `paths unavailable (${e})`; }
+}
+
+// ---- plots ----
+function makePlots(sample) {
+  const keys = Object.keys(sample);
+  hmi.axes = keys.filter((k) => k.startsWith("x_ref_")).map((k) => k.slice(6));
+  hmi.valves = keys.filter((k) => k.startsWith("u_")).map((k) => k.slice(2));
+  const swing = ["imu_alpha", "imu_beta"].filter((k) => k in sample);
+  const colours = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2"];
+  const cols = {
+    pos: hmi.axes.flatMap((a) => [`x_${a}`, `x_ref_${a}`]),
+    err: hmi.axes.map((a) => `e_${a}`),
+    u: hmi.valves.map((v) => `u_${v}`),
+    swing,
+  };
+  const width = Math.max(320, Math.floor(($("plots").clientWidth - 48) / 2));
+  const mk = (el, names, label) => {
+    const series = [{}].concat(names.map((n, i) => ({
+      label: n, stroke: colours[(label === "pos" ? Math.floor(i / 2) : i) % colours.length],
+      width: 1.5, dash: (label === "pos" && i % 2) ? [6, 4] : undefined,
+    })));
+    $(el).textContent = "";
+    return new uPlot({
+      width, height: 250, series, legend: { live: false },
+      scales: { x: { time: false } }, axes: [{ label: "t (s)" }, {}],
+    }, [[], ...names.map(() => [])], $(el));
+  };
+  hmi.cols = cols;
+  hmi.plots = {
+    pos: mk("plot-pos", cols.pos, "pos"), err: mk("plot-err", cols.err, "err"),
+    u: mk("plot-u", cols.u, "u"), swing: mk("plot-swing", cols.swing, "swing"),
+  };
+  hmi.buf = { t: [] };
+  for (const names of Object.values(cols)) for (const n of names) hmi.buf[n] = [];
+}
+
+function addSamples(samples) {
+  if (!samples.length) return;
+  if (!hmi.plots) makePlots(samples[0]);
+  const b = hmi.buf;
+  for (const s of samples) {
+    b.t.push(s.t);
+    for (const a of hmi.axes) {
+      b[`x_${a}`].push(s[`x_${a}`]); b[`x_ref_${a}`].push(s[`x_ref_${a}`]);
+      b[`e_${a}`].push((s[`x_ref_${a}`] - s[`x_${a}`]) * 1000);
+    }
+    for (const v of hmi.valves) b[`u_${v}`].push(s[`u_${v}`]);
+    for (const k of hmi.cols.swing) b[k].push(s[k] === null ? null : s[k] * 1000);
+  }
+  const t0 = b.t[b.t.length - 1] - WINDOW_S;
+  let cut = 0;
+  while (cut < b.t.length && b.t[cut] < t0) cut++;
+  if (cut > 0) for (const k of Object.keys(b)) b[k].splice(0, cut);
+  const last = samples[samples.length - 1];
+  hmi.lastSample = performance.now();
+  hmi.stats.samples += samples.length;
+  $("valves-now").textContent = hmi.valves.map((v) => `${v} ${fmt(last[`u_${v}`])}`).join("  ");
+  $("positions").textContent = hmi.axes.map((a) => `${a} ${fmt(last[`x_${a}`], 4)}`).join("  ");
+  setProgress(last.progress);
+  setState(last.state);
+  hmi.dirty = true;
+}
+
+function render(now) {
+  if (hmi.dirty && hmi.plots && now - hmi.lastRender >= RENDER_MS) {
+    const b = hmi.buf;
+    for (const [k, names] of Object.entries(hmi.cols)) hmi.plots[k].setData([b.t, ...names.map((n) => b[n])]);
+    hmi.dirty = false; hmi.lastRender = now; hmi.stats.renders++;
+  }
+  requestAnimationFrame(render);
+}
+requestAnimationFrame(render);
+
+// ---- status ----
+function setState(s) {
+  if (!s) return;
+  const el = $("state");
+  el.textContent = s; el.className = `state st-${s}`;
+  document.body.dataset.state = s;
+}
+
+function setProgress(p) {
+  const pct = Math.max(0, Math.min(1, p || 0)) * 100;
+  $("progress-bar").style.width = `${pct}%`;
+  $("progress-text").textContent = `${pct.toFixed(1)} %`;
+}
+
+function showStatus(s) {
+  setState(s.state);
+  $("path").textContent = s.path || "-";
+  if (!hmi.lastSample || performance.now() - hmi.lastSample > 1000) setProgress(s.progress);
+  $("remaining").textContent = s.path ? `${fmt(s.remaining_s, 1)} s` : "-";
+  const faults = [s.fault, ...(s.hal_faults || [])].filter(Boolean);
+  $("fault").textContent = faults.length ? faults.join("; ") : "none";
+  $("fault").className = faults.length ? "active" : "";
+  const t = s.timing || {};
+  $("timing").textContent = `${t.ticks} ticks, ${t.overruns} overruns, max late ${fmt((t.max_lateness_us || 0) / 1000, 1)} ms, exec p99 ${fmt(t.exec_p99_us, 0)} us`;
+  const tm = s.telemetry || {};
+  $("telemetry").textContent = `${tm.written} rows, ${tm.dropped} dropped` + (tm.error ? `, ${tm.error}` : "");
+}
+
+function showCranes(cranes) {
+  const nav = $("cranes");
+  const ids = Object.keys(cranes);
+  if (nav.dataset.ids !== ids.join(",")) {
+    nav.textContent = ""; nav.dataset.ids = ids.join(",");
+    for (const id of ids) {
+      const b = document.createElement("button");
+      b.type = "button"; b.dataset.crane = id;
+      b.innerHTML = `<span class="id"></span><span class="st"></span>`;
+      b.querySelector(".id").textContent = id;
+      b.addEventListener("click", () => select(id));
+      nav.append(b);
+    }
+  }
+  for (const b of nav.children) {
+    b.classList.toggle("selected", b.dataset.crane === hmi.crane);
+    b.querySelector(".st").textContent = cranes[b.dataset.crane] || "?";
+  }
+  $("estop-all").hidden = ids.length < 2;
+}
+
+function select(id) {
+  if (id === hmi.crane) return;
+  hmi.crane = id; hmi.plots = null; hmi.buf = null; hmi.lastSample = 0;
+  $("crane-name").textContent = id;
+  for (const el of ["plot-pos", "plot-err", "plot-u", "plot-swing"]) $(el).textContent = "";
+  history.replaceState(null, "", `?crane=${encodeURIComponent(id)}`);
+  loadPaths();
+  openStream();
+}
+
+function onMessage(ev) {
+  const m = JSON.parse(ev.data);
+  hmi.lastMsg = performance.now(); hmi.snap = m; hmi.stats.messages++;
+  hmi.cranes = m.cranes;
+  if (!hmi.crane) {
+    const want = new URLSearchParams(location.search).get("crane") || hmi.preferred;
+    const ids = Object.keys(m.cranes);
+    if (want && ids.includes(want)) { select(want); return; }
+    if (ids.length) { select(ids[0]); return; }
+  }
+  showCranes(m.cranes);
+  if (m.status) showStatus(m.status);
+  addSamples(m.samples || []);
+}
+
+function openStream() {
+  if (hmi.es) hmi.es.close();
+  const q = hmi.crane ? `?crane=${encodeURIComponent(hmi.crane)}` : "";
+  hmi.es = new EventSource(`/api/stream${q}`);
+  hmi.es.onmessage = onMessage;
+}
+
+// ---- is everything reachable? said at the top, checked 4 times a second ----
+function watch() {
+  const now = performance.now();
+  const m = hmi.snap;
+  let problem = null;
+  if (!hmi.es || hmi.es.readyState === EventSource.CLOSED || now - hmi.lastMsg > 2000) {
+    problem = "CONNECTION LOST: no updates from the HMI server (reconnecting). What you see is old.";
+    if (hmi.es && hmi.es.readyState === EventSource.CLOSED) openStream();
+  } else if (!m.link) {
+    problem = "NO ZENOH LINK: the HMI server cannot reach the runtime (or router).";
+  } else if (!hmi.crane) {
+    problem = "no crane's runtime is alive at this endpoint";
+  } else if (m.status_error || (m.status_age_s !== undefined && m.status_age_s > 3)) {
+    problem = `RUNTIME ${hmi.crane} NOT ANSWERING: ${m.status_error || "no status for " + m.status_age_s.toFixed(0) + " s"}`;
+  } else if (hmi.lastSample && now - hmi.lastSample > 1500) {
+    problem = `NO LIVE STATE from ${hmi.crane} for ${((now - hmi.lastSample) / 1000).toFixed(1)} s`;
+  }
+  const banner = $("banner");
+  banner.hidden = !problem;
+  banner.textContent = problem || "";
+  const link = $("link");
+  link.textContent = problem ? "not connected" : "connected";
+  link.className = `pill ${problem ? "bad" : "ok"}`;
+  const secs = (now - hmi.stats.since) / 1000;
+  $("rate").textContent = `${(hmi.stats.messages / secs).toFixed(1)} updates/s, ${(hmi.stats.renders / secs).toFixed(1)} redraws/s`;
+}
+setInterval(watch, 250);
+
+fetch("/api/cranes", { cache: "no-store" }).then((r) => r.json()).then((j) => { hmi.preferred = j.preferred; })
+  .catch(() => {}).finally(openStream);
