@@ -234,3 +234,32 @@ def test_the_router_listens_only_on_its_endpoint_and_refuses_bad_ones():
     assert r.returncode == 2 and "--listen" in r.stderr and "Traceback" not in r.stderr
     r = crane("estop", "--all", "--id", "x")
     assert r.returncode == 2 and "give --id or --all, not both" in r.stderr
+
+
+def test_the_hmi_lists_every_crane_and_commands_each_by_its_id(yard):
+    pytest.importorskip("starlette")
+    from test_hmi import Hmi
+
+    _, router = yard
+    hmi = Hmi(router.ep)
+    try:
+        for cid in IDS:
+            hmi.wait_crane(cid, "IDLE")
+        assert sorted(hmi.get("/api/cranes")["cranes"]) == list(IDS)
+        status, reply = hmi.post("/api/crane-c/path_start", '{"name": "demo"}')
+        assert status == 200 and reply["state"] == "RUNNING", reply
+        hmi.wait_crane("crane-c", "RUNNING")
+        status, reply = hmi.post("/api/crane-a/estop")
+        assert status == 200 and reply["state"] == "ESTOP", reply
+        time.sleep(0.5)
+        assert states(router) == {"crane-a": "ESTOP", "crane-b": "IDLE", "crane-c": "RUNNING"}
+        status, reply = hmi.post("/api/estop_all")
+        assert status == 200 and reply["cranes"] == dict.fromkeys(IDS, "ESTOP"), reply
+        assert states(router) == dict.fromkeys(IDS, "ESTOP")
+    finally:
+        assert hmi.stop() == 0
+    deadline = time.monotonic() + 60
+    while states(router) != dict.fromkeys(IDS, "IDLE"):  # reset is refused while settling
+        crane("reset", "--all", "--connect", router.ep)
+        assert time.monotonic() < deadline
+        time.sleep(0.5)
