@@ -10,11 +10,14 @@ module, the host's filesystem shared read-only and only the test's folder writab
 below judge what the run left there: candump's log, the runtime's summary and telemetry, the
 devices' counters, `crane doctor --json`.
 
-In the emulated guest the CPU is about 40x slower than the host (no KVM here), too slow for 15
-Python-encoded frames every 10 ms, so the guest runs the same loop slowed down 5x: a 50 ms
-period for the runtime and the devices, the valves' watchdog 0.5 s instead of 0.1 s, a sensor
-MISSING after 50 periods of 10 ms. Timing there means nothing; what is checked is behaviour.
-The 10 ms/100 ms figures themselves are tested in logical time in tests/test_can.py.
+In the emulated guest the CPU is 20-40x slower than the host (no KVM here; measured: a CAN
+frame's encode 0.8 ms, decode 0.4 ms), too slow for the devices' 1350 frames a second, so the
+guest runs the same loop slowed down 10x: a 100 ms period for the runtime and the devices, the
+valves' watchdog 1 s instead of 0.1 s, and only the sensors the chain reads on the bus. A
+sensor reads MISSING after 300 periods of 10 ms (3 s): the runtime's HAL stamps the frames it
+drains with the time the drain began, and the first drain of the start-up backlog takes over a
+second in here. Timing there means nothing; what is checked is behaviour. The 10 ms and
+100 ms figures themselves are tested in logical time in tests/test_can.py.
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,11 +40,12 @@ from runtime.core.telemetry import read_telemetry
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "tests" / "vcan_guest" / "scenario.py"
+KEEP = Path(tempfile.gettempdir()) / "crane-vcan"  # the last run's logs
 TIME_LIMIT_S = 540  # the whole run, boot included: the vcan part stays within 10 minutes
 # A host with SocketCAN runs at the real rates; the emulated guest 5x slowed down (see above).
 HOST_ARGS = ["--stale-periods", "10", "--command-timeout", "0.1", "--freeze-s", "0.6"]
-GUEST_ARGS = ["--period-ms", "50", "--command-timeout", "0.5", "--stale-periods", "50"]
-GUEST_ARGS += ["--freeze-s", "0.8", "--quiet", "--hal-log", "--rt-devices"]
+GUEST_ARGS = ["--period-ms", "100", "--command-timeout", "1.0", "--stale-periods", "300"]
+GUEST_ARGS += ["--freeze-s", "1.5", "--quiet", "--hal-log"]
 HOST_ARGS += ["--hal-log"]
 
 HOST_REASON = host_socketcan_reason()
@@ -111,10 +117,15 @@ class VcanRun:
 
 
 @pytest.fixture(scope="module")
-def vcan(tmp_path_factory) -> VcanRun:
+def vcan() -> VcanRun:
     if MODE is None:
         pytest.fail(f"CRANE_VCAN_REQUIRED=1 but the vcan tests cannot run: {WHY_NOT}")
-    out = tmp_path_factory.mktemp("vcan")
+    # not under pytest's basetemp: a concurrent pytest session rotates that away (it keeps
+    # three), here while the guest still writes; the last run stays for a look afterwards
+    KEEP.mkdir(parents=True, exist_ok=True)
+    for old in KEEP.glob("run-*"):
+        shutil.rmtree(old, ignore_errors=True)
+    out = Path(tempfile.mkdtemp(prefix="run-", dir=KEEP))
     if MODE == "host":
         proc = subprocess.run(
             [sys.executable, str(SCENARIO), "--out", str(out), *HOST_ARGS],
@@ -202,14 +213,15 @@ def test_the_runtime_sends_every_valve_a_command_every_tick(vcan):
     dev = vcan.json("devices.json")["valves"]
     for cmd_id, section in VALVE_CMD.items():
         cmds = [f for f in frames if f.id == cmd_id]
-        # one per tick, plus one per safe-state request (fault, e-stop, shutdown)
-        assert ticks <= len(cmds) <= ticks + 20, (section, ticks, len(cmds))
+        # one per tick, plus one per safe-state request: a fault, a refused reset, shutdown
+        extra = 5 + sum(s["step"] == "reset" for s in vcan.events["steps"])
+        assert ticks <= len(cmds) <= ticks + extra, (section, ticks, len(cmds))
         c = Counters()
         jumps = sum(not c.check(section, f.counter) for f in cmds)
         assert jumps == 0, section  # no command lost between the runtime and the kernel
         valve = dev[section.lower()]
         assert valve["rejected"] == 0, section
-        assert valve["commands"] >= ticks - 20, section  # the device took them
+        assert valve["commands"] == len(cmds), section  # the device took every one
 
 
 def _watchdog_window(vcan) -> tuple[float, float, float]:

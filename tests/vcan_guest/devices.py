@@ -10,8 +10,10 @@ hydraulics.
 Fault injection comes as lines on stdin (one per command), acted on at the next tick:
 ``stop_sensor MSG``, ``bad_crc MSG`` (one extra frame of MSG with its position 0.25 m off and a
 wrong CRC), ``counter_jump MSG`` (MSG's alive counter skips 4 values from its next frame on),
-``quit``. Every line is answered ``ok <line>`` on stdout. On quit, SIGINT or SIGTERM it writes
-the valve modules' counters and what it injected to ``--summary``.
+``quit``. ``--silent`` sensors are nodes not fitted: neither their data nor their heartbeat
+is sent (fewer frames for an emulated CPU). Every line is answered ``ok <line>`` on stdout.
+On quit, SIGINT or SIGTERM it writes the valve modules' counters and what it injected to
+``--summary``.
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ class InjectingBus(can.BusABC):
         self._bad_crc: set[str] = set()
         self._jump: dict[str, int] = {}  # message -> counter offset from now on
         self._pending_jump: set[str] = set()
+        self.absent: set[str] = set()  # messages of nodes not fitted: never on the bus
         self.injected: list[dict] = []
         super().__init__(channel=getattr(bus, "channel", None))
 
@@ -106,6 +109,8 @@ class InjectingBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         name = self.mm.name_of(msg.arbitration_id)
+        if name in self.absent:
+            return
         if name in self._pending_jump:
             self._pending_jump.discard(name)
             self._jump[name] = self._jump.get(name, 0) + 4
@@ -136,6 +141,12 @@ class InjectingBus(can.BusABC):
         super().shutdown()
 
 
+def _is_node(node: str, message: str) -> bool:
+    """Does heartbeat node ``node`` (can_face.HEARTBEATS) send sensor message ``message``?"""
+    nodes = {"SlewAngle": "Slew_Encoder", "HookIMU": "Hook_IMU", "WireLength": "Wire_Sensor"}
+    return node == nodes.get(message, message)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--interface", default="socketcan")
@@ -153,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     # (and, on the guest's read-only root, fail) to set up its cache: nothing of the numba
     # kernel runs here, so it is kept out and the kernel module takes its plain-Python path
     sys.modules.setdefault("numba", None)  # type: ignore[arg-type]
-    from plant_emulator.can_face import CanDevices
+    from plant_emulator.can_face import HEARTBEATS, CanDevices
     from runtime.core.clock import MonotonicClock
     from runtime.core.scheduler import FixedPeriodScheduler, OverrunPolicy
 
@@ -166,7 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     clock = MonotonicClock()
     devices = CanDevices(plant, bus, mm, command_timeout_s=args.command_timeout, clock=clock.now_ns)
     for name in filter(None, args.silent.split(",")):
-        devices.stop_sensor(name)
+        devices.stop_sensor(name)  # and its node sends no heartbeat either: not fitted
+        node = next(
+            n for n, m in HEARTBEATS.items() if m.startswith("Heartbeat_") and _is_node(n, name)
+        )
+        bus.absent.add(HEARTBEATS[node])
     sched = FixedPeriodScheduler(clock, round(tick_s * 1e9), OverrunPolicy.CATCH_UP)
     lines: queue.Queue[str] = queue.Queue()
     stopping = [False]

@@ -24,6 +24,9 @@ for spec in "$@"; do
         || echo "mount of $dir ($tag) with cache=loose failed: reading it uncached"
 done
 ip link set lo up
+# CAN sockets buffer about 300 frames by default: a process the emulated CPU stalls for a
+# second would lose frames (then counter jumps). 4 MiB holds thousands; only in this guest.
+sysctl -q -w net.core.rmem_max=4194304 net.core.rmem_default=4194304
 here="$(dirname "$0")"
 # shellcheck disable=SC2086 # the scenario's arguments, split on purpose
 "$py" "$here/scenario.py" --out "$out" $args >"$out/scenario.log" 2>&1

@@ -39,6 +39,10 @@ PATH_A = {"name": "vcan_a", "points": [{"slew": 0.15, "main": 1.42, "knuckle": 1
 PATH_B = {"name": "vcan_b", "points": [{"slew": 0.0, "main": 1.30, "knuckle": 1.90}]}
 
 
+# status queries cost the runtime CPU that an emulated guest does not have: not too often
+POLL_S = 0.5
+
+
 class Step(Exception):
     """A scenario step did not reach its expected state in time."""
 
@@ -62,7 +66,12 @@ UNREAD_SENSORS = (
 
 
 def run_config(
-    out: Path, stale_periods: float, port: int, period_ms: float, hal_log: bool = False
+    out: Path,
+    stale_periods: float,
+    port: int,
+    period_ms: float,
+    hal_log: bool = False,
+    rt: bool = False,
 ) -> Path:
     """config/run/hil_vcan.yaml's HAL (interface, channel), with what this run adds."""
     base = yaml.safe_load((ROOT / "config" / "run" / "hil_vcan.yaml").read_text())
@@ -79,10 +88,11 @@ def run_config(
         base["hal"]["can"]["log"] = str(out / "hal.log")
     # an emulated guest stalls now and then: catch up rather than fault on 5 overruns in a row
     base["scheduler"] = {"overrun_policy": "catch_up", "max_consecutive_overruns": 100}
-    # SCHED_FIFO as on the target, so the other processes' start-up cannot starve the loop;
-    # no mlockall: in an emulated guest it pages in every mapped library over 9p (seconds in
-    # which the HAL reads nothing)
-    base["rt"] = {"enabled": True, "priority": 80, "lock_memory": False, "cpus": []}
+    # Normal priority (unless --rt): in an emulated guest mlockall pages in every mapped
+    # library over 9p (seconds in which the HAL reads nothing), and a SCHED_FIFO loop thread
+    # waits for the GIL held by the process's normal-priority threads whenever the starved
+    # CPU does not run them (stalls over 1 s seen). Timing under SCHED_FIFO needs the target.
+    base["rt"] = {"enabled": rt, "priority": 80, "lock_memory": False, "cpus": []}
     base["zenoh"] = {"listen": [f"tcp/127.0.0.1:{port}"]}  # loopback only
     path = out / "run.yaml"
     path.write_text(yaml.safe_dump(base))
@@ -123,10 +133,14 @@ class Scenario:
         deadline = time.monotonic() + timeout
         s: dict = {}
         while time.monotonic() < deadline:
-            s = self.status()
+            try:
+                s = self.status()
+            except Step as exc:  # a query lost while the emulated guest is busy: ask again
+                self.events.setdefault("status_retries", []).append(str(exc)[:200])
+                continue
             if pred(s):
                 return s
-            time.sleep(0.1)
+            time.sleep(POLL_S)
         raise Step(f"{what}: not within {timeout:g} s; last status {json.dumps(s)[:600]}")
 
     def facts(self) -> None:
@@ -186,7 +200,7 @@ class Scenario:
             raise Step(f"the devices did not start: {line!r} (devices.err)")
         self.note("devices up", banner=line.strip())
         port = free_port()
-        cfg = run_config(self.out, a.stale_periods, port, a.period_ms, a.hal_log)
+        cfg = run_config(self.out, a.stale_periods, port, a.period_ms, a.hal_log, a.rt)
         path_a = self.out / "path_a.yaml"
         path_a.write_text(yaml.safe_dump(PATH_A))
         runtime = self.spawn(
@@ -246,11 +260,14 @@ class Scenario:
         self.note("after reset", status=s)
 
         # 3. a second path; a stroke sensor the chain reads goes silent during it
-        ok, reply = self.client.request(
-            "path_start", {"yaml": yaml.safe_dump(PATH_B), "source": "vcan-scenario"}
-        )
-        self.note("path B start", ok=ok, reply=reply)
-        if not ok:
+        for _ in range(5):  # a reply lost in a busy guest: the path may have started anyway
+            ok, reply = self.client.request(
+                "path_start", {"yaml": yaml.safe_dump(PATH_B), "source": "vcan-scenario"}
+            )
+            self.note("path B start", ok=ok, reply=reply)
+            if ok or self.wait_status("state", lambda s: True, 30)["state"] == "RUNNING":
+                break
+        else:
             raise Step(f"path B refused: {reply}")
         self.wait_status("path B running", lambda s: s["state"] == "RUNNING", 30)
         time.sleep(0.5)
@@ -319,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period-ms", type=float, default=10.0, help="runtime and device period")
     ap.add_argument("--freeze-s", type=float, default=0.6, help="how long the runtime stops")
     ap.add_argument("--rt-devices", action="store_true", help="devices at SCHED_FIFO 50")
+    ap.add_argument("--rt", action="store_true", help="the runtime's loop at SCHED_FIFO 80")
     ap.add_argument("--hal-log", action="store_true", help="the runtime's HAL logs too")
     ap.add_argument("--quiet", action="store_true", help="no frames of sensors the chain skips")
     args = ap.parse_args(argv)
