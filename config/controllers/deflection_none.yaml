@@ -2,8 +2,15 @@
 # compensation: the reference of crane reproduce F1 (the runs "without compensation").
 # Trapezoidal path generator for slew, main, knuckle and telescope (Eq. 3.4-3.13) -> position
 # feedback + velocity feedforward (Eq. 3.14) with the laboratory gains of Paper F Table 7 ->
-# continuous deadband compensation (Paper F Eq. 66, u~ = 0.01) with the crane file's
-# deadbands (Paper A Table 5; the telescope's 0.33 is Paper F Table 6).
+# continuous deadband compensation (Paper F Eq. 66) with the crane file's deadbands (Paper A
+# Table 5; the telescope's 0.33 is Paper F Table 6).
+#
+# The transition u~ is 0.002, not the seed's 0.01: below u~ the compensated command stays
+# inside the valve's deadband, so a P loop on an integrating cylinder comes to rest anywhere
+# within |e| < u~ / kp of its reference. With 0.01 that is 0.67 mm of main and 0.5 mm of
+# knuckle cylinder, about 5 mm each at the tip: as much as the seed's residual (5.7 mm) and
+# scattered from run to run (measured 10-15 mm of the tip's static z error with 0.01, 2-7 mm
+# with 0.002). The sensors' noise times kp stays far inside the deadband either way.
 name: deflection_none
 crane: crane_hmf2020k4.yaml
 period_ms: 10
@@ -28,6 +35,6 @@ blocks:
     name: deadband_<axis>
     type: deadband_continuous
     axis: <axis>
-    params: {transition: 0.01}
+    params: {transition: 0.002}
     connect: {u: pff_<axis>.u}
     outputs: {u: u_<axis>}

@@ -11,12 +11,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from config import ConfigError, CraneConfig, Section, is_file, show
+from config import CONFIG_DIR, ConfigError, CraneConfig, Section, is_file, load_yaml, show
 from control_blocks.adaptive import DifferentialAdaptiveFeedforward
 from control_blocks.anti_swing import AntiSwingVelocity
 from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.base import Block
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
+from control_blocks.deflection import LoadPressure, StaticDeflectionCompensation, TipFrequency
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
 from control_blocks.integrators import (
@@ -24,6 +25,7 @@ from control_blocks.integrators import (
     BackwardEulerIntegrator,
     ConditionalIntegrator,
 )
+from control_blocks.neural import MlpNetwork, WeightsError
 from control_blocks.path_generator import TrapezoidalPathGenerator
 
 
@@ -136,6 +138,66 @@ def _high_pass(p: Section, axis: str | None, ctx: BuildContext) -> HighPass:
     return HighPass(ctx.ts, tf=tf, wf=wf)
 
 
+# the network `crane deflection train` writes (config/deflection/)
+DEFAULT_WEIGHTS = "deflection/static_nn.yaml"
+
+
+def _data_file(p: Section, key: str, default: str | None = None) -> tuple[Path, Section]:
+    """The file a block parameter names (next to the chain's file, or under config/), parsed:
+    (its path, its top-level mapping). A missing or malformed file is a ConfigError naming
+    the chain's key, or the data file and its key."""
+    ref = p.string(key, ... if default is None else default)
+    for candidate in (Path(p.file).parent / ref, CONFIG_DIR / ref):
+        if is_file(candidate):
+            return candidate, Section(load_yaml(candidate), candidate)
+    raise p.error(key, f"no such file {show(ref)} next to the chain's file or in {CONFIG_DIR}")
+
+
+def _deflection_static(
+    p: Section, axis: str | None, ctx: BuildContext
+) -> StaticDeflectionCompensation:
+    path, data = _data_file(p, "weights", DEFAULT_WEIGHTS)
+    try:
+        network = MlpNetwork.from_mapping(data.data)
+    except WeightsError as exc:
+        raise ConfigError(path, exc.key, str(exc).removeprefix(f"{exc.key}: ")) from None
+    try:
+        return StaticDeflectionCompensation(
+            ctx.crane.geometry,
+            network,
+            # the knuckle cylinder's piston area, D 150 mm (Paper B Table 1)
+            area_a=p.number("area_a", 0.017671),
+            iterations=p.integer("iterations", 2, lo=1, hi=5),
+            enabled=p.boolean("enabled", True),
+            weights=str(path),
+        )
+    except ValueError as exc:  # a network of other inputs or outputs
+        raise ConfigError(path, "inputs", str(exc)) from None
+
+
+def _load_pressure(p: Section, axis: str | None, ctx: BuildContext) -> LoadPressure:
+    """A_b / A_a defaults to the axis's kff_in / kff_out: both gains are A / Qmax (Paper C
+    Table 5), so their ratio is the area ratio (main 0.609, knuckle 0.555)."""
+    a = _actuator(axis, ctx, p)
+    return LoadPressure(p.number("area_ratio", a.kff_in / a.kff_out if a else ...))
+
+
+def _tip_frequency(p: Section, axis: str | None, ctx: BuildContext) -> TipFrequency:
+    keys = ("c2", "c1", "c0", "x_min", "x_max")
+    if p.has("curve"):
+        given = [k for k in keys if p.has(k)]
+        if given:
+            raise p.error(given[0], "given with 'curve': the curve file holds it")
+        _, src = _data_file(p, "curve")
+        src = src.section("fit") if src.has("fit") else src
+    else:  # inline, or the seed's own curve (Paper F Eq. 54, x_t 1.5..4.6 m of Figs. 11-16)
+        src = p
+    defaults = dict(zip(keys, (0.11, -1.716, 11.63, 1.5, 4.6), strict=True))
+    if src is not p:
+        defaults = dict.fromkeys(keys, ...)
+    return TipFrequency(*(src.number(k, defaults[k]) for k in keys))
+
+
 @dataclass(frozen=True)
 class BlockType:
     """A chain type name: its block class (which declares the parameters), how it is built from
@@ -161,6 +223,9 @@ BLOCK_TYPES: dict[str, BlockType] = {
         ContinuousDeadbandCompensation, _deadband(ContinuousDeadbandCompensation), axis=True
     ),
     "high_pass": BlockType(HighPass, _high_pass),
+    "load_pressure": BlockType(LoadPressure, _load_pressure, axis=True),
+    "tip_frequency": BlockType(TipFrequency, _tip_frequency),
+    "deflection_static": BlockType(StaticDeflectionCompensation, _deflection_static),
     "low_pass": BlockType(LowPass, lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf"))),
     "band_pass_adaptive": BlockType(
         AdaptiveBandPass,

@@ -1,0 +1,233 @@
+"""Deflection compensation (Paper F; thesis sec. 3.5): the static compensator, which moves the
+main and knuckle references so the deflected tip lands where the rigid kinematics puts the
+path, and the parts of the dynamic compensator (load pressure, tip frequency) that feed the
+adaptive band-pass (``control_blocks.filters.AdaptiveBandPass``, Paper F Eq. 55-62).
+
+Static (Paper F sec. 3.7, Fig. 14): the path's references (x_m, x_k, x_t) go through the
+actuator and forward kinematics (Eq. 22-28, 3-4) to the rigid tip (x, z); the network
+estimates the deflection (delta_x, delta_z) there; the inverse kinematics with x_t held
+(Eq. 5-21) and the exact inverse actuator kinematics give the references that put the rigid
+tip at (x - delta_x, z - delta_z), so the deflected one is at (x, z). The telescope reference
+is used but not changed, as in the seed.
+
+The network's inputs are ours, beyond the seed, which trained at one payload on (x_m, x_k,
+x_t) and named a payload input as further work (Paper F sec. 8): the knuckle boom's absolute
+angle theta_m + theta_k, the telescope x_t, and the knuckle joint's load torque
+tau_k = p_L,k A_a,k dx_k/dtheta_k from the knuckle cylinder's load pressure (Eq. 52 and the
+cylinder-rate factor of Eq. 2.69). A hinge between knuckle boom and telescope deflects by the
+torque of the telescope and payload, which is fixed by those three: the payload mass is
+tau_k less the booms' own weight, at that angle and extension. It is evaluated at the
+corrected pose (``iterations`` passes of estimate and inverse; 2 by default).
+
+What the block does with bad input, in its ``flag`` output (and counted in ``flags``):
+  0  the correction of this tick;
+  1  an input outside the network's training range: clamped to it, corrected from there;
+  2  the corrected tip is outside the strokes (``Unreachable``): the last good correction
+     is held, the references clamped to the strokes;
+  3  a non-finite input: the last good correction is held.
+It never passes a NaN on and never changes a correction without saying so.
+"""
+
+from __future__ import annotations
+
+import math
+
+from control_blocks.base import Block, Param, positive
+from control_blocks.kinematics import CraneGeometry, Unreachable
+from control_blocks.neural import MlpNetwork
+from control_blocks.validation import ParameterError
+
+# the network the compensator expects: these inputs and outputs, in this order
+NETWORK_INPUTS = ("theta_mk", "x_t", "tau_k")
+NETWORK_OUTPUTS = ("delta_x", "delta_z")
+
+OK, CLAMPED, UNREACHABLE, NON_FINITE = 0, 1, 2, 3
+FLAG_NAMES = ("ok", "clamped", "unreachable", "non_finite")
+
+
+class LoadPressure(Block):
+    """Load pressure of a differential cylinder, Paper F Eq. 52: p_L = p_a - (A_b / A_a) p_b.
+
+    ``area_ratio`` is A_b / A_a (main 0.609, Paper C Table 1; knuckle 0.556, Paper B Table 1).
+    Stateless.
+    """
+
+    inputs = ("p_a", "p_b")
+    outputs = ("p_load",)
+    parameters = (Param("area_ratio", 0.0, 1.0, lo_open=True),)
+
+    def __init__(self, area_ratio: float) -> None:
+        self.area_ratio = self.check("area_ratio", area_ratio)
+
+    def step(self, p_a: float, p_b: float) -> float:
+        return p_a - self.area_ratio * p_b
+
+
+class TipFrequency(Block):
+    """The tip's eigenfrequency scheduled on the telescope, Paper F Eq. 54 and 58:
+    w_f = c2 x_t^2 + c1 x_t + c0 (the seed: 0.11, -1.716, 11.63 on its crane; ours are
+    identified from the plant by ``crane deflection identify``).
+
+    x_t is clamped to the range the curve was fitted on (``x_min`` .. ``x_max``), and the
+    output ``clamped`` is 1 in a tick where it was (a quadratic fit extrapolates badly).
+    Stateless.
+    """
+
+    inputs = ("x_t",)
+    outputs = ("wf", "clamped")
+    parameters = (
+        Param("curve", kind="text", optional=True),  # a file with the five below (the builder's)
+        Param("c2"),
+        Param("c1"),
+        Param("c0"),
+        Param("x_min"),
+        Param("x_max"),
+    )
+
+    def __init__(self, c2: float, c1: float, c0: float, x_min: float, x_max: float) -> None:
+        self.curve = None  # the builder reads a curve file into the five numbers
+        self.c2 = self.check("c2", c2)
+        self.c1 = self.check("c1", c1)
+        self.c0 = self.check("c0", c0)
+        self.x_min = self.check("x_min", x_min)
+        self.x_max = self.check("x_max", x_max)
+        if not self.x_min < self.x_max:
+            raise ParameterError(f"TipFrequency: 'x_min' ({x_min}) must be below 'x_max' ({x_max})")
+        for x in (self.x_min, 0.5 * (self.x_min + self.x_max), self.x_max):
+            w = (self.c2 * x + self.c1) * x + self.c0
+            if not w > 0.0:
+                raise ParameterError(
+                    f"TipFrequency: the curve gives w_f = {w:.4g} rad/s at x_t = {x:.4g} m; "
+                    "a centre frequency must be > 0 over the fitted range"
+                )
+        self._out = [0.0, 0.0]
+
+    def step(self, x_t: float) -> list[float]:
+        out = self._out
+        clamped = 0.0
+        if not x_t >= self.x_min:  # NaN too: the lowest extension, and say so
+            x_t, clamped = self.x_min, 1.0
+        elif x_t > self.x_max:
+            x_t, clamped = self.x_max, 1.0
+        out[0] = (self.c2 * x_t + self.c1) * x_t + self.c0
+        out[1] = clamped
+        return out
+
+
+class StaticDeflectionCompensation(Block):
+    """Paper F sec. 3.7, Fig. 14; see the module docstring. Outputs: the compensated main and
+    knuckle references, their change dx = x^_ref - x_ref (Paper F Fig. 24a), the estimated
+    deflection (m, boom plane) and the flag. State: the last good (dx_main, dx_knuckle)."""
+
+    inputs = ("x_ref_main", "x_ref_knuckle", "x_ref_telescope", "x_knuckle", "p_load_knuckle")
+    outputs = ("x_ref_main", "x_ref_knuckle", "dx_main", "dx_knuckle", "delta_x", "delta_z", "flag")
+    parameters = (
+        Param("weights", kind="text"),
+        positive("area_a"),
+        Param("iterations", 1.0, 5.0),
+        Param("enabled", kind="flag", tunable=True),
+    )
+
+    def __init__(
+        self,
+        geometry: CraneGeometry,
+        network: MlpNetwork,
+        area_a: float,
+        iterations: int = 2,
+        enabled: bool = True,
+        weights: str = "",
+    ) -> None:
+        if network.inputs != NETWORK_INPUTS or network.outputs != NETWORK_OUTPUTS:
+            raise ParameterError(
+                f"the deflection network must map {list(NETWORK_INPUTS)} to "
+                f"{list(NETWORK_OUTPUTS)}; this one maps {list(network.inputs)} to "
+                f"{list(network.outputs)}"
+            )
+        self.geometry = geometry
+        self.network = network
+        self.weights = weights
+        self.area_a = self.check("area_a", area_a)
+        self.iterations = int(self.check("iterations", iterations))
+        if self.iterations != iterations:
+            raise ParameterError(f"parameter 'iterations' must be a whole number, got {iterations}")
+        self.enabled = self.check("enabled", enabled)
+        self.flags = [0, 0, 0, 0]  # ticks with each flag since construction (diagnostics)
+        self._out = [0.0] * 7
+        self.reset()
+
+    def reset(self) -> None:
+        self._dx_m = 0.0
+        self._dx_k = 0.0
+
+    def get_state(self) -> tuple[float, float]:
+        return (self._dx_m, self._dx_k)
+
+    def set_state(self, state: tuple[float, float]) -> None:
+        self._dx_m, self._dx_k = state
+
+    def _hold(self, x_m: float, x_k: float, flag: int) -> list[float]:
+        """The last good correction on this tick's references, within the strokes."""
+        g, out = self.geometry, self._out
+        out[0] = min(max(x_m + self._dx_m, g.main.x_min), g.main.x_max)
+        out[1] = min(max(x_k + self._dx_k, g.knuckle.x_min), g.knuckle.x_max)
+        out[2] = out[0] - x_m
+        out[3] = out[1] - x_k
+        out[6] = float(flag)
+        self.flags[flag] += 1
+        return out
+
+    def step(
+        self, x_m: float, x_k: float, x_t: float, x_k_meas: float, p_load: float
+    ) -> list[float]:
+        out = self._out
+        if not self.enabled:
+            out[0], out[1] = x_m, x_k
+            out[2] = out[3] = out[4] = out[5] = out[6] = 0.0
+            return out
+        if not (
+            math.isfinite(x_m)
+            and math.isfinite(x_k)
+            and math.isfinite(x_t)
+            and math.isfinite(x_k_meas)
+            and math.isfinite(p_load)
+        ):
+            out[4] = out[5] = 0.0
+            return self._hold(
+                x_m if math.isfinite(x_m) else 0.0, x_k if math.isfinite(x_k) else 0.0, NON_FINITE
+            )
+        g = self.geometry
+        main, knuckle = g.main, g.knuckle
+        try:
+            th_m, th_k = main.theta(x_m), knuckle.theta(x_k)
+            tau = (
+                p_load
+                * self.area_a
+                * knuckle.theta_dagger(min(max(x_k_meas, knuckle.x_min), knuckle.x_max))
+            )
+        except ValueError:  # a reference outside the linkage's geometry (acos of > 1)
+            out[4] = out[5] = 0.0
+            return self._hold(x_m, x_k, UNREACHABLE)
+        x0, z0 = g.forward_planar(th_m, th_k, x_t)  # the rigid tip the path means
+        q_m, q_k = th_m, th_k
+        clamped = False
+        dx = dz = 0.0
+        try:
+            for _ in range(self.iterations):
+                y, c = self.network.evaluate((q_m + q_k, x_t, tau))
+                dx, dz = float(y[0]), float(y[1])
+                clamped = clamped or c
+                q_m, q_k = g.inverse_planar(x0 - dx, z0 - dz, x_t, near=(q_m, q_k))
+        except Unreachable:
+            out[4], out[5] = dx, dz
+            return self._hold(x_m, x_k, UNREACHABLE)
+        xm_new = main.x_exact(q_m, x_m + self._dx_m)
+        xk_new = knuckle.x_exact(q_k, x_k + self._dx_k)
+        self._dx_m = xm_new - x_m
+        self._dx_k = xk_new - x_k
+        flag = CLAMPED if clamped else OK
+        self.flags[flag] += 1
+        out[0], out[1] = xm_new, xk_new
+        out[2], out[3] = self._dx_m, self._dx_k
+        out[4], out[5] = dx, dz
+        out[6] = float(flag)
+        return out

@@ -1,0 +1,646 @@
+"""`crane deflection`: the deflection compensator's data, training and identification (Paper F),
+and row F1 of `crane reproduce`.
+
+- ``crane deflection train``: "measures" the tip's static deflection on the emulator over the
+  workspace and payloads as the seed did in its laboratory (sec. 3.1: the tip from a laser
+  tracker, here the plant's true tip plus tracker noise, against the rigid kinematics of the
+  measured strokes), with the sensors' noise on every input; trains the 3-10-2 tanh network
+  (scikit-learn's MLPRegressor, the seed's scaling and L2); reports the train and validation
+  error; writes config/deflection/static_nn.yaml, which the ``deflection_static`` block loads.
+- ``crane deflection identify``: kicks the payload at telescope extensions over the stroke,
+  fits the tip's oscillation (a matrix-pencil fit of its damped modes), fits
+  w(x_t) = c2 x_t^2 + c1 x_t + c0 (Paper F Eq. 54) and writes
+  config/deflection/tip_frequency.yaml, which the ``tip_frequency`` block loads; prints it
+  beside the seed's 0.11 x_t^2 - 1.716 x_t + 11.63.
+- ``f1_row()``: the F1 row for runtime/experiments/reproduce.py (static z error at the path's
+  end with 581 kg without and with compensation; the decay of the tip's oscillation after a
+  payload impulse with and without the dynamic compensator).
+
+Everything is seeded: the same seed gives the same data, the same weights and the same curve.
+Training needs the `tools` extra (scikit-learn); nothing here runs on the target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from config import CONFIG_DIR, ConfigError
+from control_blocks.deadband import ContinuousDeadbandCompensation
+from control_blocks.deflection import NETWORK_INPUTS, NETWORK_OUTPUTS
+from control_blocks.neural import MlpNetwork
+
+OUT_DIR = CONFIG_DIR / "deflection"
+WEIGHTS = OUT_DIR / "static_nn.yaml"
+CURVE = OUT_DIR / "tip_frequency.yaml"
+TS = 0.01
+CYLINDERS = ("main", "knuckle", "telescope")
+MAX_PAYLOAD = 581.0  # kg: the seed's payload (Paper F sec. 3.1), the emulator's largest
+KNUCKLE_AREA_A = 0.017671  # m^2, D 150 mm (Paper B Table 1): as the deflection_static block
+SEED_CURVE = (0.11, -1.716, 11.63)  # Paper F Eq. 54, rad/s in x_t [m]
+# assumption: a laser tracker's noise on the tip, 0.1 mm (1 sigma) per reading; the seed's
+# AT960 is specified to about 15 um + 6 um/m
+TRACKER_NOISE_M = 1.0e-4
+LAMBDA = 1.0e-4  # the seed's L2 weight (Paper F sec. 3.6.3)
+HIDDEN = 10
+# the workspace sampled: every stroke, with the knuckle boom (and telescope) within 1 rad of
+# horizontal, where a load is lifted and where the deflection is large; steeper, the tip
+# barely deflects, and a boom past vertical carries its load on the other side of the hinge
+MAX_BOOM_ANGLE = 1.0
+
+
+# ---- the "measurements" -----------------------------------------------------------------------
+def _features(crane, x_m: float, x_k: float, x_t: float, p_a: float, p_b: float) -> list[float]:
+    """The network's inputs from measured strokes and knuckle pressures, computed as the
+    deflection_static block does: theta_m + theta_k, x_t, tau_k = p_L A_a dx_k/dtheta_k."""
+    g = crane.geometry
+    area_ratio = crane.actuators["knuckle"].kff_in / crane.actuators["knuckle"].kff_out
+    p_load = p_a - area_ratio * p_b
+    tau = p_load * KNUCKLE_AREA_A * g.knuckle.theta_dagger(x_k)
+    return [g.main.theta(x_m) + g.knuckle.theta(x_k), x_t, tau]
+
+
+def _drive(emu, crane, target: Sequence[float], settle_ticks: int, max_ticks: int):
+    """P control of main, knuckle and telescope to ``target`` (the chain's deadband
+    compensation, Table 7 gains), then every valve neutral for ``settle_ticks``: the crane at
+    rest where friction and the counterbalance valves hold it. Returns the last sample."""
+    kp = {"main": 15.0, "knuckle": 20.0, "telescope": 2.0}
+    db = {
+        a: ContinuousDeadbandCompensation(
+            crane.actuators[a].deadband_out, crane.actuators[a].deadband_in, 0.01
+        )
+        for a in CYLINDERS
+    }
+    sample, _ = emu.step([0.0] * 5)
+    for _ in range(max_ticks):
+        x = [sample.values[f"{a}_stroke"] for a in CYLINDERS]
+        e = [t - v for t, v in zip(target, x, strict=True)]
+        if max(abs(e[0]), abs(e[1])) < 3e-4 and abs(e[2]) < 2e-3:
+            break
+        u = [
+            db[a].step(min(max(kp[a] * ei, -0.5), 0.5)) for a, ei in zip(CYLINDERS, e, strict=True)
+        ]
+        sample, _ = emu.step([0.0, *u, 0.0])
+    for _ in range(settle_ticks):
+        sample, _ = emu.step([0.0] * 5)
+    return sample
+
+
+def collect(n: int, seed: int, plant: str | Path = "nominal", progress: bool = True) -> dict:
+    """``n`` static deflection measurements at seeded random poses over the strokes and
+    payloads 0..581 kg: the crane driven to each pose from 1-3 cm away (so friction holds
+    what it would), left to settle, then 0.5 s of sensor readings and tracker readings
+    averaged. Poses the crane cannot hold with that payload are drawn again (the emulator
+    refuses them). Returns the features (n, 3), the deflections (n, 2), payloads, poses."""
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator, resolve_plant
+
+    params = load_emulator(resolve_plant(plant))
+    crane = params.crane
+    emu = CraneEmulator(params)
+    rng = np.random.default_rng(seed)
+    lo = np.array([crane.actuators[a].lower for a in CYLINDERS])
+    hi = np.array([crane.actuators[a].upper for a in CYLINDERS])
+    feats, defl, masses, poses, refused = [], [], [], [], 0
+    g = crane.geometry
+    while len(feats) < n:
+        target = rng.uniform(lo, hi)
+        if abs(g.main.theta(target[0]) + g.knuckle.theta(target[1])) > MAX_BOOM_ANGLE:
+            continue  # outside the working range: drawn again, no simulation spent
+        mass = float(rng.uniform(0.0, MAX_PAYLOAD))
+        offset = rng.uniform(0.01, 0.03, 3) * rng.choice([-1.0, 1.0], 3)
+        start = np.clip(target + offset, lo, hi)
+        pose = {"slew": 0.0, **dict(zip(CYLINDERS, start.tolist(), strict=True))}
+        try:
+            emu.reset(
+                pose=pose,
+                payload_mass=mass,
+                wire_length=1.0,
+                seed=int(rng.integers(2**31)),
+            )
+            _drive(emu, crane, target.tolist(), settle_ticks=100, max_ticks=150)
+        except ValueError:  # a pose the crane cannot hold with this payload
+            refused += 1
+            continue
+        acc = np.zeros(8)
+        for _ in range(50):
+            s, tr = emu.step([0.0] * 5)
+            v = s.values
+            tip = tr.tip[0], tr.tip[2]  # slew 0: the boom plane is the world's x-z plane
+            acc += [
+                v["main_stroke"],
+                v["knuckle_stroke"],
+                v["telescope_stroke"],
+                v["p_knuckle_a"],
+                v["p_knuckle_b"],
+                tip[0] + TRACKER_NOISE_M * rng.standard_normal(),
+                tip[1] + TRACKER_NOISE_M * rng.standard_normal(),
+                0.0,
+            ]
+        m = acc / 50
+        if not np.all(np.isfinite(m)):
+            refused += 1
+            continue
+        rigid = crane.geometry.tip_of_strokes(m[0], m[1], m[2])
+        feats.append(_features(crane, *m[:5]))
+        defl.append([m[5] - rigid[0], m[6] - rigid[1]])
+        masses.append(mass)
+        poses.append(m[:3].tolist())
+        if progress and len(feats) % 250 == 0:
+            print(f"  {len(feats)}/{n} measurements", file=sys.stderr, flush=True)
+    return {
+        "features": np.array(feats),
+        "deflection": np.array(defl),
+        "payload": np.array(masses),
+        "pose": np.array(poses),
+        "refused": refused,
+        "plant": str(params.plant),
+    }
+
+
+# ---- training -------------------------------------------------------------------------------
+def _scale(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The seed's scaling to [-1, 1] (Eq. 2.129-2.133)."""
+    return (v - lo) * (2.0 / (hi - lo)) - 1.0
+
+
+@dataclass
+class Training:
+    network: MlpNetwork
+    errors: dict  # RMS and max error in mm per output, train and validation
+    info: dict
+
+
+def train(data: dict, seed: int, validation: float = 0.2, lam: float = LAMBDA) -> Training:
+    """The 3-10-2 network on ``data`` (``collect``'s): inputs and outputs scaled to [-1, 1] by
+    the training set's range (Eq. 2.129-2.142), tanh hidden layer, and the seed's L2 cost
+    C* = 1/2 |sy - y|^2 + lambda / (2N) |W|^2 (Eq. 2.156, Paper F Eq. 50; lambda = 1e-4,
+    Paper F sec. 3.6.3). MLPRegressor minimises (1/2N) |e|^2 + alpha / (2N) |W|^2, which is
+    C* / N at alpha = lambda / N. (The seed's update rule, Eq. 2.157-2.160, would be alpha =
+    lambda N: 2.5 mm instead of 1.4 mm RMS on the validation set, measured.) L-BFGS from
+    ``seed``'s initial weights instead of the seed's plain gradient descent (eta = 1, 3e5
+    iterations): a minimum of the same cost, in seconds, deterministic. The output layer is
+    linear (MLPRegressor's), not the seed's tanh: the file says so and the block evaluates it
+    so."""
+    from sklearn.neural_network import MLPRegressor
+
+    x, y = data["features"], data["deflection"]
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(x))
+    n_val = round(validation * len(x))
+    val, tr = order[:n_val], order[n_val:]
+    x_lo, x_hi = x[tr].min(axis=0), x[tr].max(axis=0)
+    y_lo, y_hi = y[tr].min(axis=0), y[tr].max(axis=0)
+    alpha = lam / len(tr)
+    reg = MLPRegressor(
+        hidden_layer_sizes=(HIDDEN,),
+        activation="tanh",
+        solver="lbfgs",
+        alpha=alpha,
+        max_iter=20000,
+        max_fun=40000,
+        tol=1e-12,
+        random_state=seed,
+    )
+    reg.fit(_scale(x[tr], x_lo, x_hi), _scale(y[tr], y_lo, y_hi))
+    net = MlpNetwork(
+        inputs=NETWORK_INPUTS,
+        outputs=NETWORK_OUTPUTS,
+        input_min=x_lo,
+        input_max=x_hi,
+        output_min=y_lo,
+        output_max=y_hi,
+        w_hidden=reg.coefs_[0].T.copy(),
+        b_hidden=reg.intercepts_[0].copy(),
+        w_out=reg.coefs_[1].T.copy(),
+        b_out=reg.intercepts_[1].copy(),
+        output_activation="identity",
+    )
+    errors = {}
+    for part, idx in (("train", tr), ("validation", val)):
+        e = (net.predict(x[idx]) - y[idx]) * 1e3
+        errors[part] = {
+            out: {
+                "rms_mm": float(np.sqrt(np.mean(e[:, j] ** 2))),
+                "max_mm": float(np.max(np.abs(e[:, j]))),
+                "range_mm": [float(y[idx, j].min() * 1e3), float(y[idx, j].max() * 1e3)],
+            }
+            for j, out in enumerate(NETWORK_OUTPUTS)
+        }
+        errors[part]["n"] = len(idx)
+    info = {
+        "seed": seed,
+        "samples": len(x),
+        "train": len(tr),
+        "validation": len(val),
+        "lambda": lam,
+        "alpha": alpha,
+        "iterations": int(reg.n_iter_),
+        "solver": "lbfgs (scikit-learn MLPRegressor)",
+    }
+    return Training(net, errors, info)
+
+
+def write_weights(t: Training, path: Path, data: dict) -> None:
+    doc = {
+        **t.network.to_mapping(),
+        "training": {
+            **t.info,
+            "plant": data["plant"],
+            "payload_kg": [0.0, MAX_PAYLOAD],
+            "errors": t.errors,
+        },
+    }
+    header = (
+        "# The static deflection estimator (Paper F sec. 3.6): a 3-10-2 network, written by\n"
+        "# `crane deflection train` (runtime/experiments/deflection.py); loaded by the\n"
+        "# deflection_static block. Inputs: theta_m + theta_k (rad), x_t (m), the knuckle\n"
+        "# joint's load torque tau_k (N m); outputs: the tip's deflection in the boom plane,\n"
+        "# x and z (m). input_min/max are the training range (inputs beyond are clamped and\n"
+        "# flagged); output_min/max the output scaling (Eq. 2.138-2.142).\n"
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(header + yaml.safe_dump(doc, sort_keys=False, width=100))
+
+
+# ---- identification of the tip's eigenfrequency ------------------------------------------------
+def damped_modes(y: np.ndarray, ts: float, order: int = 8) -> list[tuple[float, float, float]]:
+    """The damped modes of a free response by the matrix-pencil method (Hua and Sarkar): the
+    signal as a sum of ``order`` exponentials z_i^k, from the shift invariance of its Hankel
+    matrix's dominant subspace. Returns (omega_d rad/s, sigma 1/s, amplitude) for each
+    oscillating mode (omega_d > 0), largest amplitude first; y = sum a e^(-sigma t) cos(...)."""
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    m = n // 3
+    hankel = np.lib.stride_tricks.sliding_window_view(y, m + 1)  # (n - m, m + 1)
+    _, _, vh = np.linalg.svd(hankel, full_matrices=False)
+    v = vh[:order].conj().T
+    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:])
+    powers = z[None, :] ** np.arange(n)[:, None]
+    amp = np.linalg.lstsq(powers, y.astype(complex), rcond=None)[0]
+    s = np.log(z) / ts
+    modes = [
+        (float(si.imag), float(-si.real), float(2 * abs(ai)))
+        for si, ai in zip(s, amp, strict=True)
+        if si.imag > 1e-6
+    ]
+    return sorted(modes, key=lambda md: -md[2])
+
+
+def tip_mode(z: np.ndarray, ts: float, band: tuple[float, float] = (4.0, 40.0)) -> dict:
+    """The tip's flex mode in a free response of its z coordinate: the largest damped mode in
+    ``band`` (rad/s; the payload's pendulum and the oil columns lie outside it). Returns
+    omega_d, sigma (the decay rate), zeta and omega_n."""
+    modes = [md for md in damped_modes(z - np.mean(z), ts) if band[0] <= md[0] <= band[1]]
+    if not modes:
+        raise ValueError(f"no oscillating mode between {band[0]:g} and {band[1]:g} rad/s")
+    wd, sigma, amp = modes[0]
+    wn = math.hypot(wd, sigma)
+    return {"omega_d": wd, "sigma": sigma, "zeta": sigma / wn, "omega_n": wn, "amplitude": amp}
+
+
+# the poses the tip is kicked at: main and knuckle across the boom's working range
+ID_POSES = ((1.30, 1.70), (1.40, 1.80), (1.50, 1.90))
+ID_EXTENSIONS = (1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)
+KICK_NS = 150.0  # N s downwards on the 581 kg payload ("rapidly lifted", Paper F sec. 4.1)
+
+
+def identify(plant: str | Path = "nominal", seed: int = 1) -> dict:
+    """Payload impulses at each extension of ID_EXTENSIONS and pose of ID_POSES with 581 kg;
+    the tip's z (true, plus tracker noise) for 4 s after each fitted for its flex mode; the
+    quadratic in x_t through every measured frequency (least squares)."""
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator, resolve_plant
+
+    params = load_emulator(resolve_plant(plant))
+    emu = CraneEmulator(params)
+    rng = np.random.default_rng(seed)
+    points = []
+    for x_t in ID_EXTENSIONS:
+        for x_m, x_k in ID_POSES:
+            pose = {"slew": 0.0, "main": x_m, "knuckle": x_k, "telescope": x_t}
+            try:
+                emu.reset(pose=pose, payload_mass=MAX_PAYLOAD, wire_length=1.0)
+            except ValueError:
+                continue
+            for _ in range(20):
+                emu.step([0.0] * 5)
+            emu.payload_impulse([0.0, 0.0, -KICK_NS])
+            z = np.array([emu.step([0.0] * 5)[1].tip[2] for _ in range(400)])
+            z = z + TRACKER_NOISE_M * rng.standard_normal(len(z))
+            mode = tip_mode(z[5:], TS)
+            points.append({"x_t": x_t, "main": x_m, "knuckle": x_k, **mode})
+    xt = np.array([p["x_t"] for p in points])
+    w = np.array([p["omega_d"] for p in points])
+    c2, c1, c0 = np.polyfit(xt, w, 2)
+    fit = (c2 * xt + c1) * xt + c0
+    return {
+        "plant": str(params.plant),
+        "payload_kg": MAX_PAYLOAD,
+        "fit": {
+            "c2": float(c2),
+            "c1": float(c1),
+            "c0": float(c0),
+            "x_min": float(min(ID_EXTENSIONS)),
+            "x_max": float(max(ID_EXTENSIONS)),
+        },
+        "rms_residual": float(np.sqrt(np.mean((w - fit) ** 2))),
+        "seed_curve": dict(zip(("c2", "c1", "c0"), SEED_CURVE, strict=True)),
+        "points": points,
+    }
+
+
+def write_curve(result: dict, path: Path) -> None:
+    header = (
+        "# The tip's eigenfrequency against the telescope extension, w(x_t) = c2 x_t^2 + c1 x_t\n"
+        "# + c0 rad/s (Paper F Eq. 54), identified by `crane deflection identify`\n"
+        "# (runtime/experiments/deflection.py) from payload impulses on the emulator; loaded\n"
+        "# by the tip_frequency block (the band-pass centre, Eq. 58). The seed's curve on its\n"
+        "# crane: 0.11 x_t^2 - 1.716 x_t + 11.63.\n"
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(header + yaml.safe_dump(result, sort_keys=False, width=100))
+
+
+def curve_text(fit: dict) -> str:
+    return f"{fit['c2']:.4g} x_t^2 {fit['c1']:+.4g} x_t {fit['c0']:+.4g}"
+
+
+# ---- the command ----------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="crane deflection", description="the deflection compensator's training (Paper F)"
+    )
+    sub = ap.add_subparsers(dest="what", required=True)
+    t = sub.add_parser("train", help="collect static deflections on the emulator, train, write")
+    t.add_argument("--samples", type=int, default=1500, help="measurements (default 1500)")
+    t.add_argument("--seed", type=int, default=1)
+    t.add_argument("--plant", default="nominal")
+    t.add_argument("--out", type=Path, default=WEIGHTS, help=f"weights file (default {WEIGHTS})")
+    t.add_argument("--json", action="store_true")
+    i = sub.add_parser("identify", help="kick the tip, fit w(x_t), write the curve")
+    i.add_argument("--seed", type=int, default=1)
+    i.add_argument("--plant", default="nominal")
+    i.add_argument("--out", type=Path, default=CURVE, help=f"curve file (default {CURVE})")
+    i.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        if args.what == "train":
+            if not 20 <= args.samples <= 100_000:
+                print("crane deflection: --samples must be 20..100000", file=sys.stderr)
+                return 2
+            data = collect(args.samples, args.seed, args.plant)
+            result = train(data, args.seed)
+            write_weights(result, args.out, data)
+            if args.json:
+                print(json.dumps({**result.info, "errors": result.errors}, indent=2))
+            else:
+                print(
+                    f"{result.info['samples']} measurements on {data['plant']} "
+                    f"({data['refused']} poses refused: the crane cannot hold them), seed "
+                    f"{args.seed}; 3-{HIDDEN}-2 tanh, lambda {LAMBDA:g} "
+                    f"(alpha {result.info['alpha']:.4g}), "
+                    f"{result.info['iterations']} L-BFGS iterations"
+                )
+                for part in ("train", "validation"):
+                    e = result.errors[part]
+                    print(
+                        f"  {part:<10} n={e['n']:<5} "
+                        + "  ".join(
+                            f"{o}: rms {e[o]['rms_mm']:.2f} mm, max {e[o]['max_mm']:.2f} mm "
+                            f"(range {e[o]['range_mm'][0]:.0f}..{e[o]['range_mm'][1]:.0f} mm)"
+                            for o in NETWORK_OUTPUTS
+                        )
+                    )
+                print(f"weights -> {args.out}")
+            return 0
+        result = identify(args.plant, args.seed)
+        write_curve(result, args.out)
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            print(f"tip eigenfrequency with {MAX_PAYLOAD:g} kg on {result['plant']}:")
+            print(f"{'x_t m':>6} {'main':>5} {'knuckle':>7} {'w_d rad/s':>10} {'zeta':>6}")
+            for p in result["points"]:
+                print(
+                    f"{p['x_t']:>6.2f} {p['main']:>5.2f} {p['knuckle']:>7.2f} "
+                    f"{p['omega_d']:>10.3f} {p['zeta']:>6.3f}"
+                )
+            seed_fit = dict(zip(("c2", "c1", "c0"), SEED_CURVE, strict=True))
+            print(
+                f"ours:      w(x_t) = {curve_text(result['fit'])} rad/s "
+                f"(rms residual {result['rms_residual']:.3f} rad/s)\n"
+                f"the seed's: w(x_t) = {curve_text(seed_fit)} rad/s (Paper F Eq. 54)"
+            )
+            print(f"curve -> {args.out}")
+        return 0
+    except (ConfigError, ValueError) as exc:
+        print(f"crane deflection: {exc}", file=sys.stderr)
+        return 1
+
+
+# ---- F1: the reproduction row ---------------------------------------------------------------
+F1_PATH = "reproduce_f1"
+F1_PAYLOAD = MAX_PAYLOAD
+F1_WIRE = 1.0  # m; assumption: the seed does not give the laboratory's wire length
+F1_SETTLE_S = 4.0  # after the path's end: the static error is read over its last 2 s
+F1_AFTER_KICK_S = 6.0  # the payload impulse at the end of the settle, then this long
+F1_FIT_S = 4.0  # the decay fitted over the first 4 s after the kick
+F1_STATIC_CUT = 0.90  # TARGETS.md F1: >= 90 % static reduction
+F1_DECAY_RATIO = 2.0  # and the oscillation decays at least twice as fast
+F1_CONTROLLERS = {
+    "none": "deflection_none",
+    "static": "deflection_static",
+    "dynamic": "deflection_static_dynamic",
+}
+
+
+def _kicked_hal(emu, kick_tick: int | None, impulse: Sequence[float]):
+    """The sim HAL with a payload impulse applied after ``kick_tick`` ticks (None: never)."""
+    from io_drivers.sim import SimHal
+
+    class KickedSimHal(SimHal):
+        def write(self, commands) -> None:
+            super().write(commands)
+            if self._steps == kick_tick:
+                self.emu.payload_impulse(impulse)
+
+    return KickedSimHal(emu)
+
+
+def f1_run(
+    controller: str,
+    payload: float = F1_PAYLOAD,
+    plant=None,
+    kick: bool = True,
+    kick_ns: float = KICK_NS,
+) -> dict:
+    """The Paper F path with ``controller`` on ``plant`` (a reproduce ``Plant``, None: the
+    nominal plant): the crane at rest at the path's start with ``payload`` on a 1 m wire, the
+    path, F1_SETTLE_S at its end, a downward payload impulse (``kick``), F1_AFTER_KICK_S more.
+    Returns the recorded columns and where the phases begin (ticks)."""
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator
+    from runtime.apps.sim import simulate_path
+    from runtime.core.chain import Chain, load_controller
+    from runtime.core.paths import load_path
+
+    cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
+    axes = ("slew", "main", "knuckle", "telescope")
+    spec = load_path(CONFIG_DIR / "paths" / f"{F1_PATH}.yaml", cfg.crane, axes)
+    start = [spec.start[a] for a in axes]
+    points = spec.resolve(start)
+    segments = Chain(cfg, profile=False).block("path").plan(start, points)
+    end_tick = round(sum(s.duration for s in segments) / cfg.ts)
+    kick_tick = end_tick + round(F1_SETTLE_S / cfg.ts)
+    params = load_emulator() if plant is None else plant.params()
+    emu = CraneEmulator(params)
+    emu.reset(pose=dict(spec.start), payload_mass=payload, wire_length=F1_WIRE)
+    hal = _kicked_hal(emu, kick_tick if kick else None, (0.0, 0.0, -kick_ns * payload / F1_PAYLOAD))
+    index = Chain(cfg, profile=False).signal_index
+    wanted = [f"path.x_ref_{a}" for a in axes] + [f"x_{a}" for a in axes]
+    wanted += [
+        s for s in ("defl.dx_main", "defl.dx_knuckle", "defl.flag", "bp_main.y") if s in index
+    ]
+    res = simulate_path(
+        cfg,
+        hal,
+        points,
+        settle_s=F1_SETTLE_S + F1_AFTER_KICK_S,
+        signals=wanted,
+        truth=("tip_x", "tip_z"),
+    )
+    end = np.array(points[-1])
+    x0, z0 = cfg.crane.geometry.tip_of_strokes(end[1], end[2], end[3])
+    out = {name: np.array(res[name]) for name in res.names}
+    return {
+        **out,
+        "t": np.array(res.t),
+        "end_tick": end_tick,
+        "kick_tick": kick_tick,
+        "intended": (x0, z0),
+        "controller": controller,
+    }
+
+
+def static_error(run: dict) -> tuple[float, float]:
+    """(x, z) of the true tip less where the rigid kinematics puts the path's end, averaged
+    over the last 2 s before the kick (m)."""
+    k1 = run["kick_tick"]
+    k0 = k1 - round(2.0 / TS)
+    x0, z0 = run["intended"]
+    return float(np.mean(run["tip_x"][k0:k1]) - x0), float(np.mean(run["tip_z"][k0:k1]) - z0)
+
+
+def kick_decay(run: dict) -> dict:
+    """The tip's flex mode fitted on z over F1_FIT_S after the kick (decay rate sigma 1/s)."""
+    k = run["kick_tick"] + 2
+    z = run["tip_z"][k : k + round(F1_FIT_S / TS)]
+    return tip_mode(z, TS)
+
+
+def _kp_l(run: dict) -> float:
+    """The dynamic compensator's gain in the run's chain (the weight of bp_main.y)."""
+    from runtime.core.chain import Chain, load_controller
+
+    cfg = load_controller(CONFIG_DIR / "controllers" / f"{run['controller']}.yaml")
+    return Chain(cfg, profile=False).block("u_main_comp").weights[1]
+
+
+def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
+    """Row F1 on ``plant``: the Paper F path with 581 kg without compensation, with the static
+    compensator and with static + dynamic, each followed by a payload impulse at rest; and once
+    without payload (the seed's own measure of deflection: with load less without)."""
+    payload = F1_PAYLOAD if plant is None or plant.payload is None else plant.payload
+    runs = {k: f1_run(c, payload, plant) for k, c in F1_CONTROLLERS.items()}
+    empty = f1_run(F1_CONTROLLERS["none"], 0.0, plant, kick=False)
+    fig: dict[str, float] = {"payload_kg": payload}
+    for k, r in runs.items():
+        ex, ez = static_error(r)
+        mode = kick_decay(r)
+        fig[f"{k}_ex_mm"], fig[f"{k}_ez_mm"] = ex * 1e3, ez * 1e3
+        fig[f"{k}_sigma"], fig[f"{k}_zeta"] = mode["sigma"], mode["zeta"]
+        fig[f"{k}_omega_d"] = mode["omega_d"]
+        if "defl.flag" in r:
+            fig[f"{k}_flagged_ticks"] = int(np.count_nonzero(r["defl.flag"]))
+    fig["empty_ez_mm"] = static_error(empty)[1] * 1e3
+    fig["payload_sag_mm"] = fig["none_ez_mm"] - fig["empty_ez_mm"]
+    for k in ("static", "dynamic"):
+        fig[f"{k}_cut_pct"] = 100 * (1 - abs(fig[f"{k}_ez_mm"]) / abs(fig["none_ez_mm"]))
+    fig["decay_ratio"] = fig["dynamic_sigma"] / fig["static_sigma"]
+    dyn = runs["dynamic"]
+    fig["dx_main_max_mm"] = float(np.max(np.abs(dyn["defl.dx_main"]))) * 1e3
+    fig["dx_knuckle_max_mm"] = float(np.max(np.abs(dyn["defl.dx_knuckle"]))) * 1e3
+    series: dict = {}
+    if traces:
+        kick_s = dyn["kick_tick"] * TS
+        labels = {"none": "581 kg", "static": "581 kg, static", "dynamic": "581 kg, static + dyn."}
+        z = {"no load": (0.0, empty["tip_z"])}
+        z.update({labels[k]: (0.0, r["tip_z"]) for k, r in runs.items()})
+        k0 = runs["static"]["kick_tick"]
+        after = {
+            labels[k]: (kick_s, (r["tip_z"][k0:] - np.mean(r["tip_z"][k0 - 200 : k0])) * 1e3)
+            for k, r in runs.items()
+            if k != "none"
+        }
+        series = {
+            "a: tip z [m] (Paper F Fig. 23, 27)": z,
+            "b: static compensator dx_ref [mm] (Fig. 24a)": {
+                "main": (0.0, dyn["defl.dx_main"] * 1e3),
+                "knuckle": (0.0, dyn["defl.dx_knuckle"] * 1e3),
+            },
+            "c: dynamic compensator u_comp (Fig. 24b)": {
+                "u_comp": (0.0, dyn["bp_main.y"] * _kp_l(dyn)),
+            },
+            "d: tip z after the payload impulse [mm] (Fig. 29)": after,
+            "_spans": [((dyn["kick_tick"] - 200) * TS, dyn["kick_tick"] * TS)],
+        }
+    return fig, series
+
+
+def f1_target(kind: str) -> str:
+    return (
+        f"static z error at the path's end with 581 kg cut >= {100 * F1_STATIC_CUT:.0f} % by "
+        f"the static compensator; the tip's oscillation after a payload impulse decays "
+        f">= {F1_DECAY_RATIO:g}x as fast with the dynamic compensator"
+    )
+
+
+def f1_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    ok = fig["static_cut_pct"] >= 100 * F1_STATIC_CUT and fig["decay_ratio"] >= F1_DECAY_RATIO
+    text = (
+        f"z error at the path's end {fig['none_ez_mm']:.1f} -> {fig['static_ez_mm']:.1f} mm "
+        f"static ({fig['static_cut_pct']:.0f} % cut), {fig['dynamic_ez_mm']:.1f} mm static + "
+        f"dynamic ({fig['dynamic_cut_pct']:.0f} %); of it the payload's "
+        f"{fig['payload_sag_mm']:.1f} mm (against no load, the seed's measure); after the "
+        f"impulse decay rate {fig['static_sigma']:.2f} -> {fig['dynamic_sigma']:.2f} 1/s "
+        f"({fig['decay_ratio']:.1f}x; zeta {fig['static_zeta']:.3f} -> "
+        f"{fig['dynamic_zeta']:.3f})"
+    )
+    return text, ok
+
+
+def f1_row():
+    """Row F1 for ``runtime.experiments.reproduce.ROWS`` (imported there, so this module does
+    not import reproduce at its top: no import cycle whichever is loaded first)."""
+    from runtime.experiments.reproduce import RowSpec
+
+    return RowSpec(
+        "F1 deflection compensation, 581 kg",
+        "static z deflection 56.8 -> 5.7 mm (-90 %); dynamic compensator damps a load impulse",
+        f1_evaluate,
+        f1_target,
+        f1_judge,
+        ("static_cut_pct", "dynamic_cut_pct", "decay_ratio", "static_ez_mm", "payload_sag_mm"),
+        "F1: tip z without / with static / with static + dynamic compensation (Paper F)",
+        "see panel",
+        cost=1.0,
+    )
