@@ -22,6 +22,7 @@ COMMANDS = {
     "reproduce": "run the seed's scenarios on the emulator and print the comparison table",
     "hmi": "the operator HMI in the browser: live state, plots, paths, e-stop (--listen)",
     "router": "a Zenoh router in front of several cranes' runtimes (--connect each)",
+    "deflection": "train the deflection estimator, identify the tip frequency (Paper F)",
 }
 CLIENT = ("path", "estop", "reset", "status", "paths")
 # command -> (module, function), imported only when the command is run, so the controller's
@@ -37,6 +38,7 @@ ENTRY = {
     "reproduce": ("runtime.experiments.reproduce", "main"),
     "hmi": ("runtime.apps.hmi", "main"),
     "router": ("runtime.apps.router", "main"),
+    "deflection": ("runtime.experiments.deflection", "main"),
     **dict.fromkeys(CLIENT, ("runtime.apps.client", "main")),
 }
 # the top-level package a command misses -> the extra of pyproject.toml that brings it
@@ -45,6 +47,7 @@ EXTRAS = {
     "msgpack": "emulator",
     "matplotlib": "tools",
     "scipy": "tools",
+    "sklearn": "tools",
     "starlette": "hmi",
     "uvicorn": "hmi",
     "mcap": "mcap",
