@@ -39,8 +39,8 @@ def simulate(tmp_path, estop_at=None):
     assert rc.telemetry_format == "mcap"
     out = tmp_path / "run"
     out.mkdir()
-    svc = RuntimeService(rc, out, lockstep_telemetry=True)
-    attach(svc, out)
+    svc = RuntimeService(rc, out, lockstep_telemetry=True)  # the format attaches the sink
+    assert len(svc.telemetry.sinks) == 1
     assert attach(svc, out) is svc.telemetry.sinks[0]  # once only, however often asked
     svc.telemetry.start()
     spec = load_path("short.yaml", rc.controller.crane, svc.axes, text=PATH)
@@ -162,3 +162,43 @@ def test_a_failing_sink_is_a_telemetry_fault_and_the_csv_goes_on(tmp_path):
     t.close()
     assert "Broken: OSError: disk full" in t.problem() and sink.closed
     assert len(read_telemetry(tmp_path / "telemetry.csv")["tick"]) == 20
+
+
+def test_crane_run_records_mcap_when_its_run_config_asks(tmp_path):
+    """The format is the run config's: `crane run --out DIR` writes both files, and every
+    tick of the CSV is in the MCAP."""
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        f"controller: {CONFIG_DIR}/controllers/path_p_ff.yaml\nclock: simulated\n"
+        f"hal: {{backend: sim}}\ntelemetry: {{format: mcap}}\n"
+    )
+    path = tmp_path / "short.yaml"
+    path.write_text(PATH)
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "runtime.cli",
+            "run",
+            "--config",
+            str(cfg),
+            "--no-commands",
+            "--path",
+            str(path),
+            "--out",
+            str(out),
+            "--max-seconds",
+            "30",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    rows = read_telemetry(out / "telemetry.csv")
+    _, topics = messages(out / "telemetry.mcap")
+    assert len(topics["/crane/joint_states"]) == len(rows["tick"]) > 50

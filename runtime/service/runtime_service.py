@@ -149,6 +149,10 @@ class RuntimeService:
             open_file=create_truncating if overwrite else create_exclusive,
         )
         self.loop.monitors.append(self.telemetry.problem)
+        if rc.telemetry_format == "mcap" and out_dir is not None:
+            from runtime.service.mcap_writer import attach  # the mcap extra, only when chosen
+
+            attach(self, out_dir, overwrite=overwrite)
 
     # ---- the tick ----
     def tick(self, k: int) -> None:
@@ -488,7 +492,7 @@ def _serve(args, rc: RunConfig, out: Path | None, session) -> int:
     cfg = rc.controller
     try:
         svc = RuntimeService(rc, out, session)
-    except (ConfigError, HalError, ValueError) as exc:
+    except (ConfigError, HalError, ValueError, OSError) as exc:
         print(f"crane run: {exc}", file=sys.stderr)
         return 1
     try:
