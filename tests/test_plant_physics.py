@@ -337,7 +337,7 @@ def test_the_lab_valve_flow_follows_its_curve_and_gain_per_direction(u):
     f(o) = (1 - k) o + k o^2, at the spool's settled (hysteresis-shifted) opening: the fixed
     feedforward gain A / Qmax is no longer exact, and differently so in each direction."""
     lab = CraneEmulator(load_emulator("lab"))
-    vs, _ = _step_response(lab, "knuckle", u, 0.0, ticks=250)
+    vs, _ = _step_response(lab, "knuckle", u, 0.0, ticks=450)
     cyl = lab.params.cylinder("knuckle")
     half = lab.params.values["hysteresis"] / 2
     spool = u - half if u > 0 else u + half

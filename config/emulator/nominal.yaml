@@ -125,7 +125,11 @@ friction:
   # Cylinder friction as an elasto-plastic bristle model (viscous and Coulomb per cylinder
   # below, Eq. 3.50-3.51): it holds a load below breakaway exactly, where the seed's
   # tanh-smoothed Coulomb term (Paper D Table 6, 0.001 m/s) lets it creep.
-  presliding_displacement: 1.0e-4   # m of elastic seal deflection at breakaway; assumption
+  presliding_displacement: 3.0e-4   # m of elastic seal deflection at breakaway; assumption:
+                                    # an elastomer seal's; the stuck seals are the stiffest
+                                    # mode (790 rad/s; 1320 with 0.1 mm), well under the
+                                    # step's limit of 1500 rad/s, so plant variants with
+                                    # twice the friction still run
   stribeck_velocity: 0.005          # m/s; only matters with static_ratio > 1
   static_ratio: 1.0                 # breakaway / Coulomb: 1 = no stiction (nominal)
 
