@@ -79,7 +79,7 @@ def test_each_variant_loads_and_the_emulator_accepts_its_payload():
 def test_a_variant_too_stiff_for_the_plant_step_gets_one_the_stability_check_accepts(nominal):
     data, origin, path = nominal
     stiff = copy.deepcopy(data)
-    stiff["oil"]["bulk_modulus"] *= 4.0  # every oil-column mode twice as fast
+    stiff["oil"]["bulk_modulus"] *= 25.0  # every oil-column mode five times as fast
     with pytest.raises(Exception, match="too large"):
         CraneEmulator(V.make_variant(stiff, 1, 0, origin=origin, path=path).params(), step_s=0.0002)
     v = V.make_variant(stiff, 1, 0, origin=origin, path=path)
