@@ -125,26 +125,23 @@ class MlpNetwork:
                 "b_hidden", f"expected a list of numbers, got {data['b_hidden']!r:.80}"
             )
         n_hid = len(b_hidden)
-        net = cls(
-            inputs=inputs,
-            outputs=outputs,
-            input_min=_array(data, "input_min", (n_in,)),
-            input_max=_array(data, "input_max", (n_in,)),
-            output_min=_array(data, "output_min", (n_out,)),
-            output_max=_array(data, "output_max", (n_out,)),
-            w_hidden=_array(data, "w_hidden", (n_hid, n_in)),
-            b_hidden=_array(data, "b_hidden", (n_hid,)),
-            w_out=_array(data, "w_out", (n_out, n_hid)),
-            b_out=_array(data, "b_out", (n_out,)),
-            output_activation=act,
-        )
+        arrays = {
+            "input_min": _array(data, "input_min", (n_in,)),
+            "input_max": _array(data, "input_max", (n_in,)),
+            "output_min": _array(data, "output_min", (n_out,)),
+            "output_max": _array(data, "output_max", (n_out,)),
+            "w_hidden": _array(data, "w_hidden", (n_hid, n_in)),
+            "b_hidden": _array(data, "b_hidden", (n_hid,)),
+            "w_out": _array(data, "w_out", (n_out, n_hid)),
+            "b_out": _array(data, "b_out", (n_out,)),
+        }
         for lo, hi in (("input_min", "input_max"), ("output_min", "output_max")):
-            a, b = getattr(net, lo), getattr(net, hi)
+            a, b = arrays[lo], arrays[hi]
             bad = np.flatnonzero(~(b > a))
             if len(bad):
                 i = int(bad[0])
                 raise WeightsError(f"{hi}[{i}]", f"{b[i]!r} is not above {lo}[{i}] = {a[i]!r}")
-        return net
+        return cls(inputs=inputs, outputs=outputs, output_activation=act, **arrays)
 
     def to_mapping(self) -> dict[str, Any]:
         """The weights file's keys (plain lists of floats: YAML writes them exactly)."""

@@ -172,6 +172,28 @@ def _scale(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return (v - lo) * (2.0 / (hi - lo)) - 1.0
 
 
+def network_from_regressor(
+    reg, inputs: tuple[np.ndarray, np.ndarray], outputs: tuple[np.ndarray, np.ndarray]
+) -> MlpNetwork:
+    """The block's network from a fitted one-hidden-layer MLPRegressor (tanh) that was trained
+    on inputs and outputs scaled to [-1, 1] from these (min, max) ranges."""
+    if reg.activation != "tanh" or len(reg.coefs_) != 2:
+        raise ValueError("expected an MLPRegressor with one tanh hidden layer")
+    return MlpNetwork(
+        inputs=NETWORK_INPUTS,
+        outputs=NETWORK_OUTPUTS,
+        input_min=np.asarray(inputs[0], dtype=float),
+        input_max=np.asarray(inputs[1], dtype=float),
+        output_min=np.asarray(outputs[0], dtype=float),
+        output_max=np.asarray(outputs[1], dtype=float),
+        w_hidden=reg.coefs_[0].T.copy(),
+        b_hidden=reg.intercepts_[0].copy(),
+        w_out=reg.coefs_[1].T.copy(),
+        b_out=reg.intercepts_[1].copy(),
+        output_activation="identity",
+    )
+
+
 @dataclass
 class Training:
     network: MlpNetwork
@@ -211,19 +233,7 @@ def train(data: dict, seed: int, validation: float = 0.2, lam: float = LAMBDA) -
         random_state=seed,
     )
     reg.fit(_scale(x[tr], x_lo, x_hi), _scale(y[tr], y_lo, y_hi))
-    net = MlpNetwork(
-        inputs=NETWORK_INPUTS,
-        outputs=NETWORK_OUTPUTS,
-        input_min=x_lo,
-        input_max=x_hi,
-        output_min=y_lo,
-        output_max=y_hi,
-        w_hidden=reg.coefs_[0].T.copy(),
-        b_hidden=reg.intercepts_[0].copy(),
-        w_out=reg.coefs_[1].T.copy(),
-        b_out=reg.intercepts_[1].copy(),
-        output_activation="identity",
-    )
+    net = network_from_regressor(reg, (x_lo, x_hi), (y_lo, y_hi))
     errors = {}
     for part, idx in (("train", tr), ("validation", val)):
         e = (net.predict(x[idx]) - y[idx]) * 1e3

@@ -1,0 +1,207 @@
+"""Deflection compensation (Paper F): the identification of the tip's mode on a known synthetic
+one, the kinematics with the telescope, the static compensator's geometry and its refusals,
+the dynamic compensator's parts, the chains on a 4-actuator path, and row F1."""
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from config import CONFIG_DIR
+from control_blocks.deflection import (
+    CLAMPED,
+    NETWORK_INPUTS,
+    NETWORK_OUTPUTS,
+    NON_FINITE,
+    OK,
+    UNREACHABLE,
+    LoadPressure,
+    StaticDeflectionCompensation,
+    TipFrequency,
+)
+from control_blocks.kinematics import Unreachable
+from control_blocks.neural import MlpNetwork
+from control_blocks.validation import ParameterError
+from runtime.core.chain import Chain, load_controller
+from runtime.experiments.deflection import damped_modes, tip_mode
+
+TS = 0.01
+
+
+# ---- identification on a known synthetic mode ------------------------------------------------
+@pytest.mark.parametrize(("omega", "zeta"), [(6.0, 0.03), (9.0, 0.08), (12.5, 0.25)])
+def test_the_tip_mode_fit_recovers_a_known_damped_mode(omega, zeta):
+    """A damped mode buried under a slow pendulum swing, an offset and tracker noise: the fit
+    returns its damped frequency within 1 % and its decay rate within 10 %."""
+    rng = np.random.default_rng(int(omega * 100))
+    t = np.arange(400) * TS
+    sigma = zeta * omega
+    wd = omega * math.sqrt(1 - zeta**2)
+    z = 3.1 + 0.015 * np.exp(-sigma * t) * np.cos(wd * t + 0.7)
+    z += 0.004 * np.cos(2.2 * t + 0.3) + 1e-4 * rng.standard_normal(len(t))
+    mode = tip_mode(z, TS)
+    assert mode["omega_d"] == pytest.approx(wd, rel=0.01)
+    assert mode["sigma"] == pytest.approx(sigma, rel=0.10)
+    assert mode["zeta"] == pytest.approx(zeta, rel=0.10)
+    assert mode["amplitude"] == pytest.approx(0.015, rel=0.10)
+
+
+def test_a_signal_without_a_mode_in_the_band_is_refused():
+    t = np.arange(300) * TS
+    with pytest.raises(ValueError, match="no oscillating mode between 4 and 40"):
+        tip_mode(np.cos(1.5 * t), TS)  # a pendulum only
+
+
+def test_two_modes_are_told_apart():
+    t = np.arange(500) * TS
+    y = np.exp(-0.3 * t) * np.cos(7.0 * t) + 0.5 * np.exp(-1.0 * t) * np.cos(15.0 * t)
+    modes = damped_modes(y, TS)
+    assert [round(m[0], 3) for m in modes[:2]] == [7.0, 15.0]
+    assert [round(m[1], 3) for m in modes[:2]] == [0.3, 1.0]
+
+
+# ---- kinematics with the telescope -------------------------------------------------------------
+def test_strokes_round_trip_through_the_tip_with_the_telescope(crane):
+    g = crane.geometry
+    rng = np.random.default_rng(4)
+    lo = [crane.actuators[a].lower for a in ("main", "knuckle", "telescope")]
+    hi = [crane.actuators[a].upper for a in ("main", "knuckle", "telescope")]
+    for x_m, x_k, x_t in rng.uniform(lo, hi, size=(300, 3)):
+        x, z = g.tip_of_strokes(x_m, x_k, x_t)
+        back = g.strokes_of_tip(x, z, x_t, near=(x_m, x_k))  # the branch the crane is on
+        assert back == pytest.approx((x_m, x_k), abs=1e-9)
+        assert g.main.x_exact(th := g.main.theta(x_m), x_m + 0.05) == pytest.approx(
+            g.main.x_exact(th), abs=1e-12
+        )  # Newton from a guess lands where it lands from the stroke's interpolation
+        th_m = g.main.theta(x_m)
+        th_k, xt = g.telescope_of_tip(x, z, th_m)  # the redundancy the other way
+        assert (th_k, xt) == pytest.approx((g.knuckle.theta(x_k), x_t), abs=1e-9)
+
+
+def test_a_tip_beyond_the_strokes_is_refused_in_cylinder_lengths(crane):
+    g = crane.geometry
+    with pytest.raises(Unreachable, match=r"stroke|reach"):
+        g.strokes_of_tip(12.0, 2.0, 2.0)
+
+
+# ---- the static compensator --------------------------------------------------------------------
+def constant_network(dx: float, dz: float, lo=(-2.0, 1.2, -1e5), hi=(2.0, 4.7, 1e5)) -> MlpNetwork:
+    """A network whose output is (dx, dz) everywhere: zero output weights, the bias at the
+    middle of an output range around the constant."""
+    return MlpNetwork(
+        inputs=NETWORK_INPUTS,
+        outputs=NETWORK_OUTPUTS,
+        input_min=np.array(lo, dtype=float),
+        input_max=np.array(hi, dtype=float),
+        output_min=np.array([dx - 0.1, dz - 0.1]),
+        output_max=np.array([dx + 0.1, dz + 0.1]),
+        w_hidden=np.ones((10, 3)),
+        b_hidden=np.zeros(10),
+        w_out=np.zeros((2, 10)),
+        b_out=np.zeros(2),
+        output_activation="identity",
+    )
+
+
+def test_the_compensated_references_put_the_rigid_tip_the_deflection_above_the_path(crane):
+    """Fig. 14: FK(compensated references) = FK(path references) - estimated deflection, with
+    the telescope unchanged; the change is the one output as dx."""
+    g = crane.geometry
+    block = StaticDeflectionCompensation(g, constant_network(0.012, -0.08), 0.017671)
+    for x_m, x_k, x_t in [(1.38, 1.80, 4.0), (1.43, 1.85, 2.0), (1.30, 1.60, 3.0)]:
+        out = block.step(x_m, x_k, x_t, x_k, 60e5)
+        x0, z0 = g.tip_of_strokes(x_m, x_k, x_t)
+        x1, z1 = g.tip_of_strokes(out[0], out[1], x_t)
+        assert (x1, z1) == pytest.approx((x0 - 0.012, z0 + 0.08), abs=1e-9)
+        assert out[2] == pytest.approx(out[0] - x_m) and out[3] == pytest.approx(out[1] - x_k)
+        assert (out[4], out[5], out[6]) == pytest.approx((0.012, -0.08, OK))
+        assert abs(out[3]) > 1e-3  # a real correction of the knuckle (the deflection is 8 cm)
+
+
+def test_bad_input_holds_the_last_correction_and_says_why(crane):
+    g = crane.geometry
+    block = StaticDeflectionCompensation(g, constant_network(0.0, -0.08), 0.017671)
+    good = list(block.step(1.43, 1.85, 2.0, 1.85, 60e5))
+    dx = good[2:4]
+    nan = block.step(1.43, 1.85, 2.0, 1.85, math.nan)  # a pressure that is not a number
+    assert nan[6] == NON_FINITE and nan[2:4] == pytest.approx(dx)
+    assert all(math.isfinite(v) for v in nan)
+    far = block.step(1.43, 1.85, 2.0, 1.85, 5e9)  # a torque far past the training range
+    assert far[6] == CLAMPED and far[2:4] == pytest.approx(dx)  # the constant net: same answer
+    # the path at the top of the knuckle stroke with the stretched booms: no room to lift
+    edge = block.step(g.main.x_max, g.knuckle.x_max, 4.7, g.knuckle.x_max, 60e5)
+    assert edge[6] == UNREACHABLE
+    assert g.main.x_min <= edge[0] <= g.main.x_max and g.knuckle.x_min <= edge[1] <= g.knuckle.x_max
+    assert block.flags == [1, 1, 1, 1]
+
+
+def test_a_network_of_other_inputs_is_refused(crane):
+    net = constant_network(0.0, 0.0)
+    other = dataclasses.replace(net, inputs=("x_m", "x_k", "x_t"))
+    with pytest.raises(ParameterError, match="must map"):
+        StaticDeflectionCompensation(crane.geometry, other, 0.017671)
+
+
+def test_load_pressure_and_tip_frequency():
+    assert LoadPressure(0.609).step(120e5, 10e5) == pytest.approx(120e5 - 0.609 * 10e5)
+    tf = TipFrequency(0.11, -1.716, 11.63, 1.5, 4.6)  # the seed's Eq. 54
+    assert tf.step(3.0) == [pytest.approx(0.11 * 9 - 1.716 * 3 + 11.63), 0.0]
+    assert tf.step(6.0) == [pytest.approx(0.11 * 4.6**2 - 1.716 * 4.6 + 11.63), 1.0]
+    assert tf.step(math.nan)[1] == 1.0
+    with pytest.raises(ParameterError, match="must be > 0"):
+        TipFrequency(0.0, -5.0, 10.0, 1.0, 4.0)  # negative at 4 m
+
+
+# ---- the chains on a 4-actuator path -----------------------------------------------------------
+CHAINS = ("deflection_none", "deflection_static", "deflection_static_dynamic")
+
+
+@pytest.mark.parametrize("name", CHAINS)
+def test_the_deflection_chains_drive_four_actuators(name):
+    chain = Chain(load_controller(CONFIG_DIR / "controllers" / f"{name}.yaml"), profile=False)
+    path = chain.block("path")
+    assert [a.name for a in path.axes] == ["slew", "main", "knuckle", "telescope"]
+    assert "u_telescope" in chain.cfg.outputs
+
+
+def test_crane_sim_runs_the_static_chain_on_the_paper_f_path(tmp_path):
+    out = tmp_path / "run"
+    path = str(CONFIG_DIR / "paths" / "reproduce_f1.yaml")
+    args = ["--out", str(out), "--controller", "deflection_static", "--payload-mass", "581"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "runtime.cli", "sim", path, *args, "--wire-length", "1.0"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fault"] is None
+    assert set(summary["actuators"]) >= {"main", "knuckle", "telescope"}
+    header = (out / "telemetry.csv").read_text().splitlines()[0].split(",")
+    assert {"defl.dx_knuckle", "defl.flag", "x_telescope"} <= set(header)
+
+
+# ---- row F1 ------------------------------------------------------------------------------------
+def test_row_f1_on_the_nominal_plant_meets_its_targets():
+    from runtime.experiments import reproduce
+    from runtime.experiments.deflection import f1_row
+
+    rows = dict(reproduce.ROWS)
+    rows.setdefault("F1", f1_row())
+    spec = rows["F1"]
+    fig, series = spec.evaluate(None, True)
+    text, passed = spec.judge(fig, "nominal")
+    assert passed, text
+    assert abs(fig["none_ez_mm"]) > 40  # there was a deflection to remove
+    assert fig["static_flagged_ticks"] == 0  # the path lies within the network's training
+    assert {k for k in series if not k.startswith("_")} == {
+        "a: tip z [m] (Paper F Fig. 23, 27)",
+        "b: static compensator dx_ref [mm] (Fig. 24a)",
+        "c: dynamic compensator u_comp (Fig. 24b)",
+        "d: tip z after the payload impulse [mm] (Fig. 29)",
+    }
