@@ -1,5 +1,6 @@
 """Compute time of one tick of the 3-actuator path-control chain, and of each block; then of
-the heaviest shipped chain (3D anti-swing with pressure feedback).
+the heaviest shipped chains: 3D anti-swing with pressure feedback, and the 4-actuator
+deflection compensation (static network and kinematics, and the dynamic band-pass).
 
 Prints median and p99 in microseconds and as a share of the 10 ms period. The chain runs a
 real path against the ideal actuators, so every block does its moving-path work. Run with
@@ -49,6 +50,34 @@ def run(chain: Chain, plant: IdealActuators, ticks: int) -> np.ndarray:
     return times
 
 
+# the deflection chain: the Paper F path there and back, telescope too (4 actuators)
+DEFL_AXES = ("slew", "main", "knuckle", "telescope")
+DEFL_START = [0.0, 1.38, 1.80, 4.0]
+DEFL_POINTS = [[0.0, 1.43, 1.85, 2.0], [0.0, 1.38, 1.80, 4.0]]
+
+
+def deflection_inputs(k: int) -> list[float]:
+    """Main and knuckle chamber pressures (Pa) with a 9 rad/s oscillation of the tip in them."""
+    ripple = 3.0e5 * np.sin(0.09 * k)
+    return [120.0e5 + ripple, 10.0e5, 80.0e5 + 0.5 * ripple, 10.0e5]
+
+
+def run_deflection(chain: Chain, plant: IdealActuators, ticks: int) -> np.ndarray:
+    path = chain.block("path")
+    path.start(DEFL_POINTS, start=DEFL_START)
+    times = np.zeros(ticks, dtype=np.int64)
+    perf = time.perf_counter_ns
+    for k in range(ticks):
+        x = [*plant.read(), *deflection_inputs(k)]
+        t0 = perf()
+        out = chain.step(x)
+        times[k] = perf() - t0
+        plant.step(out)
+        if path.state is PathState.IDLE:
+            path.start(DEFL_POINTS)
+    return times
+
+
 def main() -> None:
     ticks = int(sys.argv[1]) if len(sys.argv) > 1 else 30_000
     cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
@@ -91,6 +120,28 @@ def main() -> None:
         f"  p99    {np.percentile(t, 99):7.1f} us "
         f"({100 * np.percentile(t, 99) / period_us:.2f} % of period)   goal <= 2 %"
     )
+
+    # the heaviest deflection chain: static (network, forward and inverse kinematics, two
+    # passes) and dynamic (load pressure, tip frequency, adaptive band-pass) compensation
+    defl = load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic.yaml")
+    gc.disable()
+    plant = IdealActuators(ideal_axes_from_crane(defl.crane, DEFL_AXES), defl.ts, DEFL_START)
+    defl_chain = Chain(defl, profile=False)
+    t = run_deflection(defl_chain, plant, ticks)[1000:] / 1e3
+    gc.enable()
+    print(f"\nchain {defl.name} ({len(defl_chain.nodes)} blocks), whole tick")
+    print(f"  median {np.median(t):7.1f} us ({100 * np.median(t) / period_us:.2f} % of period)")
+    print(
+        f"  p99    {np.percentile(t, 99):7.1f} us "
+        f"({100 * np.percentile(t, 99) / period_us:.2f} % of period)   goal <= 2 %"
+    )
+    flags = defl_chain.block("defl").flags
+    print(f"  static compensator ticks ok / clamped / unreachable / non-finite: {flags}")
+    prof = Chain(defl, profile=True)
+    plant = IdealActuators(ideal_axes_from_crane(defl.crane, DEFL_AXES), defl.ts, DEFL_START)
+    run_deflection(prof, plant, min(ticks, 10_000))
+    s = prof.block_timing()["defl"]
+    print(f"  of it the static compensator: median {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ tau_k = p_L,k A_a,k dx_k/dtheta_k from the knuckle cylinder's load pressure (Eq.
 cylinder-rate factor of Eq. 2.69). A hinge between knuckle boom and telescope deflects by the
 torque of the telescope and payload, which is fixed by those three: the payload mass is
 tau_k less the booms' own weight, at that angle and extension. It is evaluated at the
-corrected pose (``iterations`` passes of estimate and inverse; 2 by default).
+corrected pose: the boom angle of the last tick's correction, then ``iterations`` passes of
+estimate and inverse (1 by default; the references move by millimetres per tick, so the
+correction converges across the ticks).
 
 What the block does with bad input, in its ``flag`` output (and counted in ``flags``):
   0  the correction of this tick;
@@ -117,7 +119,8 @@ class TipFrequency(Block):
 class StaticDeflectionCompensation(Block):
     """Paper F sec. 3.7, Fig. 14; see the module docstring. Outputs: the compensated main and
     knuckle references, their change dx = x^_ref - x_ref (Paper F Fig. 24a), the estimated
-    deflection (m, boom plane) and the flag. State: the last good (dx_main, dx_knuckle)."""
+    deflection (m, boom plane) and the flag. State: the last good (dx_main, dx_knuckle) and
+    the boom angle's correction."""
 
     inputs = ("x_ref_main", "x_ref_knuckle", "x_ref_telescope", "x_knuckle", "p_load_knuckle")
     outputs = ("x_ref_main", "x_ref_knuckle", "dx_main", "dx_knuckle", "delta_x", "delta_z", "flag")
@@ -133,7 +136,7 @@ class StaticDeflectionCompensation(Block):
         geometry: CraneGeometry,
         network: MlpNetwork,
         area_a: float,
-        iterations: int = 2,
+        iterations: int = 1,
         enabled: bool = True,
         weights: str = "",
     ) -> None:
@@ -158,12 +161,13 @@ class StaticDeflectionCompensation(Block):
     def reset(self) -> None:
         self._dx_m = 0.0
         self._dx_k = 0.0
+        self._dq = 0.0
 
-    def get_state(self) -> tuple[float, float]:
-        return (self._dx_m, self._dx_k)
+    def get_state(self) -> tuple[float, float, float]:
+        return (self._dx_m, self._dx_k, self._dq)
 
-    def set_state(self, state: tuple[float, float]) -> None:
-        self._dx_m, self._dx_k = state
+    def set_state(self, state: tuple[float, float, float]) -> None:
+        self._dx_m, self._dx_k, self._dq = state
 
     def _hold(self, x_m: float, x_k: float, flag: int) -> list[float]:
         """The last good correction on this tick's references, within the strokes."""
@@ -208,18 +212,23 @@ class StaticDeflectionCompensation(Block):
             out[4] = out[5] = 0.0
             return self._hold(x_m, x_k, UNREACHABLE)
         x0, z0 = g.forward_planar(th_m, th_k, x_t)  # the rigid tip the path means
+        # the network is evaluated at the corrected pose: the last tick's correction of the
+        # boom angle (the references move by millimetres per tick) and ``iterations`` passes
         q_m, q_k = th_m, th_k
+        q_mk = th_m + th_k + self._dq
         clamped = False
         dx = dz = 0.0
         try:
             for _ in range(self.iterations):
-                y, c = self.network.evaluate((q_m + q_k, x_t, tau))
+                y, c = self.network.evaluate((q_mk, x_t, tau))
                 dx, dz = float(y[0]), float(y[1])
                 clamped = clamped or c
                 q_m, q_k = g.inverse_planar(x0 - dx, z0 - dz, x_t, near=(q_m, q_k))
+                q_mk = q_m + q_k
         except Unreachable:
             out[4], out[5] = dx, dz
             return self._hold(x_m, x_k, UNREACHABLE)
+        self._dq = q_mk - th_m - th_k
         xm_new = main.x_exact(q_m, x_m + self._dx_m)
         xk_new = knuckle.x_exact(q_k, x_k + self._dx_k)
         self._dx_m = xm_new - x_m

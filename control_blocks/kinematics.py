@@ -50,6 +50,13 @@ def _within(value: float, lo: float, hi: float, what: str, stroke: str) -> tuple
     return min(max(value, lo), hi), ""
 
 
+def _within_quiet(value: float, lo: float, hi: float) -> tuple[float, str]:
+    """``_within`` without composing the reason (the loop's fast path): "!" when outside."""
+    if value < lo - ANGLE_TOL or value > hi + ANGLE_TOL:
+        return value, "!"
+    return min(max(value, lo), hi), ""
+
+
 def _nearest(solutions: list, near: tuple[float, ...] | None) -> tuple[float, ...]:
     """The first solution, or the one nearest ``near`` (sum of squared angle differences)."""
     if near is None:
@@ -135,6 +142,8 @@ class Linkage:
                 a = x
             step = r / self.dtheta_dx(x)
             x_new = x - step
+            if abs(step) <= 1e-13:  # converged (a last step of rounding may touch the bracket)
+                return min(max(x_new, self.x_min), self.x_max)
             if not a < x_new < b:  # Newton left the bracket: bisect instead
                 x_new = 0.5 * (a + b)
             if abs(x_new - x) <= 1e-13 or b - a <= 1e-13:
@@ -220,8 +229,9 @@ class CraneGeometry:
 
         Raises ``Unreachable`` with the reason when there is none.
         """
-        solutions, reasons = self._planar_candidates(x_tip, z_tip, x_t)
-        if not solutions:
+        solutions, _ = self._planar_candidates(x_tip, z_tip, x_t, explain=False)
+        if not solutions:  # only now say why, which costs more than the solving
+            _, reasons = self._planar_candidates(x_tip, z_tip, x_t)
             raise Unreachable(
                 f"tip ({x_tip:.6g}, {z_tip:.6g}) m at x_t={x_t:.6g} m is out of reach within "
                 f"the strokes: {'; '.join(reasons)}"
@@ -294,13 +304,14 @@ class CraneGeometry:
         return solutions, reasons
 
     def _planar_candidates(
-        self, x_tip: float, z_tip: float, x_t: float
+        self, x_tip: float, z_tip: float, x_t: float, explain: bool = True
     ) -> tuple[list[tuple[float, float]], list[str]]:
         """Both branches of Eq. 2.36: those within the strokes, and why each other one is not.
 
         R^2 = A c(theta_k) + B s(theta_k) + C (Eq. 2.32) is sqrt(A^2 + B^2) cos(theta_k - phi)
         + C with phi = atan2(B, A), so theta_k = phi -+ acos((R^2 - C) / sqrt(A^2 + B^2)):
         the two values of Eq. 2.36 written without the half-angle tangent, elbow-up first.
+        ``explain=False`` leaves the reasons unwritten (each is a placeholder): the fast path.
         """
         l3, l4, l5, l6 = self.l3, self.l4, self.l5, self.l6
         r2 = (x_tip + self.l1) ** 2 + (z_tip - self.l2) ** 2  # 2.30
@@ -310,6 +321,8 @@ class CraneGeometry:
         amp = math.hypot(a, b)
         cos_d = (r2 - c) / amp
         if abs(cos_d) > 1.0 + 1e-12:  # R outside sqrt(C -+ sqrt(A^2 + B^2)): out of reach
+            if not explain:
+                return [], ["!"]
             reach = math.sqrt(max(c - amp, 0.0)), math.sqrt(c + amp)
             return [], [
                 f"the tip is {math.sqrt(r2):.6g} m from the main joint, out of reach: the booms "
@@ -323,8 +336,12 @@ class CraneGeometry:
             cm = d * z_tip - d * self.l2 + e * x_tip + e * self.l1  # 2.44 (times D^2 + E^2)
             sm = e * z_tip - e * self.l2 - d * x_tip - d * self.l1  # 2.45 (times D^2 + E^2)
             th_m = math.atan2(sm, cm)  # 2.46
-            th_m, bad_m = self.main.within(th_m, "main")
-            th_k, bad_k = self.knuckle.within(th_k, "knuckle")
+            if explain:
+                th_m, bad_m = self.main.within(th_m, "main")
+                th_k, bad_k = self.knuckle.within(th_k, "knuckle")
+            else:
+                th_m, bad_m = _within_quiet(th_m, *self.main.theta_range)
+                th_k, bad_k = _within_quiet(th_k, *self.knuckle.theta_range)
             if bad_m or bad_k:
                 reasons.append(f"{elbow}: {' and '.join(w for w in (bad_m, bad_k) if w)}")
             elif delta > 0.0 or not solutions:  # stretched out: the two branches are one

@@ -161,6 +161,10 @@ class MlpNetwork:
         # the scalings as one multiply and add each (Eq. 2.129 and 2.138), computed once
         object.__setattr__(self, "_in_gain", 2.0 / (self.input_max - self.input_min))
         object.__setattr__(self, "_out_gain", 0.5 * (self.output_max - self.output_min))
+        # for the loop's one-sample path: the range as floats, an input buffer
+        object.__setattr__(self, "_lo", tuple(float(v) for v in self.input_min))
+        object.__setattr__(self, "_hi", tuple(float(v) for v in self.input_max))
+        object.__setattr__(self, "_x", np.zeros(len(self.input_min)))
 
     # ---- inference ----
     def predict(self, x: np.ndarray) -> np.ndarray:
@@ -178,16 +182,24 @@ class MlpNetwork:
         """One sample: (outputs, clamped). ``clamped`` is True when an input lay outside the
         training range and was clamped to it (or was not a finite number: then the outputs
         are NaN and the caller must not use them)."""
-        v = np.array(x, dtype=float)
+        v = self._x
         clamped = False
-        if not (np.all(v >= self.input_min) and np.all(v <= self.input_max)):
-            clamped = True
-            v = np.clip(v, self.input_min, self.input_max)  # NaN stays NaN
-        sx = (v - self.input_min) * self._in_gain - 1.0
-        y = self.w_out @ np.tanh(self.w_hidden @ sx + self.b_hidden) + self.b_out
+        for i, (xi, lo, hi) in enumerate(zip(x, self._lo, self._hi, strict=True)):
+            if not lo <= xi <= hi:  # NaN too
+                clamped = True
+                xi = lo if xi < lo else hi if xi > hi else xi
+            v[i] = xi
+        np.subtract(v, self.input_min, out=v)
+        np.multiply(v, self._in_gain, out=v)
+        np.subtract(v, 1.0, out=v)
+        h = np.tanh(self.w_hidden @ v + self.b_hidden)
+        y = self.w_out @ h + self.b_out
         if self.output_activation == "tanh":
-            y = np.tanh(y)
-        return (y + 1.0) * self._out_gain + self.output_min, clamped
+            np.tanh(y, out=y)
+        np.add(y, 1.0, out=y)
+        np.multiply(y, self._out_gain, out=y)
+        np.add(y, self.output_min, out=y)
+        return y, clamped
 
 
 def finite(values: Sequence[float]) -> bool:

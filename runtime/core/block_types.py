@@ -167,7 +167,7 @@ def _deflection_static(
             network,
             # the knuckle cylinder's piston area, D 150 mm (Paper B Table 1)
             area_a=p.number("area_a", 0.017671),
-            iterations=p.integer("iterations", 2, lo=1, hi=5),
+            iterations=p.integer("iterations", 1, lo=1, hi=5),
             enabled=p.boolean("enabled", True),
             weights=str(path),
         )
