@@ -205,3 +205,13 @@ def test_row_f1_on_the_nominal_plant_meets_its_targets():
         "c: dynamic compensator u_comp (Fig. 24b)",
         "d: tip z after the payload impulse [mm] (Fig. 29)",
     }
+
+
+def test_the_envelope_decay_is_the_decay_rate_of_a_known_oscillation():
+    from runtime.experiments.deflection import envelope_decay
+
+    t = np.arange(400) * TS
+    z = 0.02 * np.exp(-0.8 * t) * np.cos(8.0 * t) + 0.003 * t  # with a drift
+    assert envelope_decay(z, TS) == pytest.approx(0.8, rel=0.10)
+    with pytest.raises(ValueError, match="fewer than three peaks"):
+        envelope_decay(0.01 * t, TS)

@@ -550,11 +550,28 @@ def static_error(run: dict) -> tuple[float, float]:
     return float(np.mean(run["tip_x"][k0:k1]) - x0), float(np.mean(run["tip_z"][k0:k1]) - z0)
 
 
+def envelope_decay(z: np.ndarray, ts: float, period_s: float = 0.75) -> float:
+    """How fast an oscillation dies out, whatever its modes: the signal less its moving
+    average over ``period_s`` (about one flex period: the drift of a cylinder that moved goes,
+    the oscillation stays), the peaks of its magnitude, and the slope of their logarithm
+    against time by least squares: the decay rate (1/s) of the envelope."""
+    n = max(3, round(period_s / ts) | 1)
+    y = z - np.convolve(np.pad(z, n // 2, mode="edge"), np.ones(n) / n, mode="valid")
+    a = np.abs(y)
+    k = np.flatnonzero((a[1:-1] > a[:-2]) & (a[1:-1] >= a[2:])) + 1
+    k = k[(k >= n // 2) & (k < len(a) - n // 2)]  # clear of the moving average's ends
+    k = k[a[k] > max(0.05 * a[k].max(), 1e-7)] if len(k) else k  # 0.1 um: no oscillation
+    if len(k) < 3:
+        raise ValueError("fewer than three peaks: no oscillation to measure a decay on")
+    slope = np.polyfit(k * ts, np.log(a[k]), 1)[0]
+    return float(-slope)
+
+
 def kick_decay(run: dict) -> dict:
     """The tip's flex mode fitted on z over F1_FIT_S after the kick (decay rate sigma 1/s)."""
     k = run["kick_tick"] + 2
     z = run["tip_z"][k : k + round(F1_FIT_S / TS)]
-    return tip_mode(z, TS)
+    return {**tip_mode(z, TS), "envelope": envelope_decay(z, TS)}
 
 
 def _kp_l(run: dict) -> float:
@@ -578,6 +595,7 @@ def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
         mode = kick_decay(r)
         fig[f"{k}_ex_mm"], fig[f"{k}_ez_mm"] = ex * 1e3, ez * 1e3
         fig[f"{k}_sigma"], fig[f"{k}_zeta"] = mode["sigma"], mode["zeta"]
+        fig[f"{k}_envelope_decay"] = mode["envelope"]
         fig[f"{k}_omega_d"] = mode["omega_d"]
         if "defl.flag" in r:
             fig[f"{k}_flagged_ticks"] = int(np.count_nonzero(r["defl.flag"]))
@@ -585,7 +603,10 @@ def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
     fig["payload_sag_mm"] = fig["none_ez_mm"] - fig["empty_ez_mm"]
     for k in ("static", "dynamic"):
         fig[f"{k}_cut_pct"] = 100 * (1 - abs(fig[f"{k}_ez_mm"]) / abs(fig["none_ez_mm"]))
-    fig["decay_ratio"] = fig["dynamic_sigma"] / fig["static_sigma"]
+    # judged on the envelope: with the compensator the flex mode is damped so far that the
+    # largest mode a modal fit finds may be another one (the lab plant's, measured)
+    fig["decay_ratio"] = fig["dynamic_envelope_decay"] / fig["static_envelope_decay"]
+    fig["modal_decay_ratio"] = fig["dynamic_sigma"] / fig["static_sigma"]
     dyn = runs["dynamic"]
     fig["dx_main_max_mm"] = float(np.max(np.abs(dyn["defl.dx_main"]))) * 1e3
     fig["dx_knuckle_max_mm"] = float(np.max(np.abs(dyn["defl.dx_knuckle"]))) * 1e3
@@ -631,9 +652,10 @@ def f1_judge(fig: dict, kind: str) -> tuple[str, bool]:
         f"static ({fig['static_cut_pct']:.0f} % cut), {fig['dynamic_ez_mm']:.1f} mm static + "
         f"dynamic ({fig['dynamic_cut_pct']:.0f} %); of it the payload's "
         f"{fig['payload_sag_mm']:.1f} mm (against no load, the seed's measure); after the "
-        f"impulse decay rate {fig['static_sigma']:.2f} -> {fig['dynamic_sigma']:.2f} 1/s "
-        f"({fig['decay_ratio']:.1f}x; zeta {fig['static_zeta']:.3f} -> "
-        f"{fig['dynamic_zeta']:.3f})"
+        f"impulse the envelope decays at {fig['static_envelope_decay']:.2f} -> "
+        f"{fig['dynamic_envelope_decay']:.2f} 1/s ({fig['decay_ratio']:.1f}x; the modal fit: "
+        f"zeta {fig['static_zeta']:.3f} at {fig['static_omega_d']:.1f} rad/s -> "
+        f"{fig['dynamic_zeta']:.3f} at {fig['dynamic_omega_d']:.1f} rad/s)"
     )
     return text, ok
 
