@@ -23,6 +23,7 @@ COMMANDS = {
     "hmi": "the operator HMI in the browser: live state, plots, paths, e-stop (--listen)",
     "router": "a Zenoh router in front of several cranes' runtimes (--connect each)",
     "deflection": "train the deflection estimator, identify the tip frequency (Paper F)",
+    "tune": "tune the position gains by the seed's genetic algorithm (local or --scheduler)",
 }
 CLIENT = ("path", "estop", "reset", "status", "paths")
 # command -> (module, function), imported only when the command is run, so the controller's
@@ -39,6 +40,7 @@ ENTRY = {
     "hmi": ("runtime.apps.hmi", "main"),
     "router": ("runtime.apps.router", "main"),
     "deflection": ("runtime.experiments.deflection", "main"),
+    "tune": ("runtime.experiments.tune", "main"),
     **dict.fromkeys(CLIENT, ("runtime.apps.client", "main")),
 }
 # the top-level package a command misses -> the extra of pyproject.toml that brings it
@@ -51,6 +53,9 @@ EXTRAS = {
     "starlette": "hmi",
     "uvicorn": "hmi",
     "mcap": "mcap",
+    "deap": "tune",
+    "dask": "tune",
+    "distributed": "tune",
 }
 
 
