@@ -12,8 +12,9 @@ devices' counters, `crane doctor --json`.
 
 In the emulated guest the CPU is 20-40x slower than the host (no KVM here; measured: a CAN
 frame's encode 0.8 ms, decode 0.4 ms), too slow for the devices' 1350 frames a second, so the
-guest runs the same loop slowed down 10x: a 100 ms period for the runtime and the devices, the
-valves' watchdog 1 s instead of 0.1 s, and only the sensors the chain reads on the bus. A
+guest runs the same loop slowed down 10x: a 100 ms period for the runtime and the devices, and
+only the sensors the chain reads on the bus. The valves' watchdog is 3 s there (30 periods, not
+10): the emulated runtime stops for over a second at times (seen: 1.1 s without a command). A
 sensor reads MISSING after 300 periods of 10 ms (3 s): the runtime's HAL stamps the frames it
 drains with the time the drain began, and the first drain of the start-up backlog takes over a
 second in here. Timing there means nothing; what is checked is behaviour. The 10 ms and
@@ -44,8 +45,8 @@ KEEP = Path(tempfile.gettempdir()) / "crane-vcan"  # the last run's logs
 TIME_LIMIT_S = 540  # the whole run, boot included: the vcan part stays within 10 minutes
 # A host with SocketCAN runs at the real rates; the emulated guest 5x slowed down (see above).
 HOST_ARGS = ["--stale-periods", "10", "--command-timeout", "0.1", "--freeze-s", "0.6"]
-GUEST_ARGS = ["--period-ms", "100", "--command-timeout", "1.0", "--stale-periods", "300"]
-GUEST_ARGS += ["--freeze-s", "1.5", "--quiet", "--hal-log"]
+GUEST_ARGS = ["--period-ms", "100", "--command-timeout", "3.0", "--stale-periods", "300"]
+GUEST_ARGS += ["--freeze-s", "4.0", "--quiet", "--hal-log"]
 HOST_ARGS += ["--hal-log"]
 
 HOST_REASON = host_socketcan_reason()

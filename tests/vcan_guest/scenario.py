@@ -36,7 +36,8 @@ PY = sys.executable
 HERE = Path(__file__).resolve().parent
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 PATH_A = {"name": "vcan_a", "points": [{"slew": 0.15, "main": 1.42, "knuckle": 1.78}]}
-PATH_B = {"name": "vcan_b", "points": [{"slew": 0.0, "main": 1.30, "knuckle": 1.90}]}
+# long enough (about 13 s) to be still running when the silenced sensor reads MISSING
+PATH_B = {"name": "vcan_b", "points": [{"slew": -0.45, "main": 1.30, "knuckle": 1.90}]}
 
 
 # status queries cost the runtime CPU that an emulated guest does not have: not too often
@@ -270,7 +271,7 @@ class Scenario:
         else:
             raise Step(f"path B refused: {reply}")
         self.wait_status("path B running", lambda s: s["state"] == "RUNNING", 30)
-        time.sleep(0.5)
+        time.sleep(0.3)
         self.device_cmd("stop_sensor Stroke_Knuckle")
         s = self.wait_status("sensor fault", lambda s: "knuckle_stroke" in str(s["fault"]), 60)
         self.note("sensor fault", status=s)
