@@ -250,7 +250,9 @@ def test_restoring_a_snapshot_repeats_the_next_ticks_bit_for_bit(
     chain = Chain(cfg, profile=False)
     path = _path_of(chain)
     if path is not None:
-        path.start([[0.3, 1.40, 1.65], [0.1, 1.35, 1.80]], start=[0.0, 1.30, 1.75])
+        n = path.n  # 3 axes, or 4 with the telescope (the deflection chains)
+        pts = ([0.3, 1.40, 1.65, 2.0], [0.1, 1.35, 1.80, 2.5])
+        path.start([p[:n] for p in pts], start=[0.0, 1.30, 1.75, 2.0][:n])
     rng = np.random.default_rng(seed)
     for k in range(before):
         if path is not None and k == stop_at:
