@@ -8,9 +8,10 @@ them. ``--survey N`` instead runs the anti-swing controllers on N seeded random 
 ``--plants N`` runs the rows on N seeded random plant variants (plant_emulator.variants) and
 reports the spread of each figure (plants.json). A scenario's path and start pose are
 config/paths/reproduce_*.yaml; every run goes through the service on the sim HAL
-(runtime.apps.sim.simulate_path), as `crane sim` does. Rows run in parallel, one process per
-core (``--jobs``); ``evaluate(plant, row)`` is the unit of work: a plant mapping and a row in,
-figures out, nothing written.
+(runtime.apps.sim.simulate_path), as `crane sim` does. Rows, survey paths and plant variants
+run on the evaluation layer (runtime.experiments.evaluate): one process per core (``--jobs``)
+or a Dask cluster (``--scheduler``); ``evaluate(plant, row)`` is the unit of work: a plant
+mapping and a row in, figures out, nothing written.
 """
 
 from __future__ import annotations
@@ -20,15 +21,12 @@ import copy
 import dataclasses
 import functools
 import json
+import json as _json
 import math
-import multiprocessing
-import os
 import re
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +43,7 @@ from plant_emulator.params import (
 from runtime.apps.sim import SimResult, simulate_path
 from runtime.core.chain import load_controller
 from runtime.core.paths import PathSpec, load_path
+from runtime.experiments.evaluate import JOBS, Interrupted, Pool, Progress
 from runtime.experiments.swing import (
     HOLD_S,
     RESIDUAL_WINDOW_S,
@@ -70,7 +69,6 @@ REFS = tuple(f"path.x_ref_{a}" for a in AXES)
 TIP = ("alpha_true", "beta_true", "tip_x", "tip_y", "slew_true")
 TS = 0.01
 PLANTS = ("nominal", "lab")  # TARGETS.md "Plants": every row on both
-JOBS = min(2, os.cpu_count() or 1)  # the dev VM's two cores
 MAX_VARIANTS = 100  # each variant runs every row: about 2 min of one core per variant
 
 
@@ -126,6 +124,39 @@ def knuckle_cycles(n: int) -> list[list[float]]:
     return points_of("reproduce_b") * n
 
 
+EMULATORS_KEPT = 4  # per process: the plants a worker ran last (tune: one; --plants: many)
+_emulators: dict[str, CraneEmulator] = {}
+
+
+def emulator_for(plant: Plant | None, mismatch: dict | None = None) -> CraneEmulator:
+    """An emulator of ``plant`` (default nominal) with ``mismatch``, built once per process:
+    building one (the stiffest-mode search, the kernel from numba's cache) costs about half a
+    simulation, and ``reset`` puts a used one back exactly where a new one starts (state,
+    valve faults, sensor generator: tests/test_evaluate.py checks the runs are bit-identical)."""
+    key = _json.dumps(
+        [None if plant is None else [plant.origin, plant.data], mismatch], sort_keys=True
+    )
+    emu = _emulators.pop(key, None)
+    if emu is None:
+        params = load_emulator() if plant is None else plant.params()
+        for cyl, factors in (mismatch or {}).items():
+            c = params.cylinder(cyl)
+            for attr, f in factors.items():
+                setattr(c, attr, getattr(c, attr) * f)
+        emu = CraneEmulator(params)
+        while len(_emulators) >= EMULATORS_KEPT:
+            _emulators.pop(next(iter(_emulators)))
+    _emulators[key] = emu  # most recently used last
+    return emu
+
+
+@functools.cache
+def controller_config(controller: str):
+    """A shipped controller chain by name, loaded once per process (a chain is built from it
+    per run, so runs share no block state)."""
+    return load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
+
+
 def simulate(
     controller: str,
     points,
@@ -137,30 +168,30 @@ def simulate(
     overrides: dict | None = None,
     prepare=None,
     *,
-    start: str,
+    start: str | Mapping[str, float],
     swing: bool = True,
     plant: Plant | None = None,
+    signals: Sequence[str] = SIGNALS,
+    wire_length: float | None = None,
+    speeds: Sequence[float] | None = None,
 ):
     """One lockstep run through the service on the sim HAL; ``plant`` (default: the nominal
     plant file); ``mismatch`` scales emulator cylinder parameters (name -> factors),
     ``overrides`` sets block parameters ({block: {param: value}}) before the run,
     ``prepare(chain)``, if given, runs last before the path starts (to load saved gains);
-    ``start`` names the scenario path file whose start pose the crane rests in first;
-    ``hold_s``: how long the run goes on after the path's end; ``swing``: record the payload
-    swing and the tip (TRUTH)."""
+    ``start``: the start pose the crane rests in first, or the scenario path file that names
+    it; ``hold_s``: how long the run goes on after the path's end; ``swing``: record the
+    payload swing and the tip (TRUTH); ``signals``: the chain signals recorded."""
     from io_drivers.sim import SimHal  # the sim backend, loaded only where it is chosen
 
-    params = load_emulator() if plant is None else plant.params()
-    for cyl, factors in (mismatch or {}).items():
-        c = params.cylinder(cyl)
-        for attr, f in factors.items():
-            setattr(c, attr, getattr(c, attr) * f)
-    emu = CraneEmulator(params)
-    emu.reset(pose=start_of(start), payload_mass=payload, alpha=alpha0)
+    emu = emulator_for(plant, mismatch)
+    params = emu.params
+    pose = start_of(start) if isinstance(start, str) else dict(start)
+    emu.reset(pose=pose, payload_mass=payload, alpha=alpha0, wire_length=wire_length)
     hal = SimHal(emu)  # its first tick at rest gives the first sample, before any kick
     if impulse is not None:
         emu.payload_impulse(impulse)
-    cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
+    cfg = controller_config(controller)
     chain_of = []
 
     def before_start(chain) -> None:
@@ -175,8 +206,9 @@ def simulate(
         cfg,
         hal,
         points,
+        speeds,
         settle_s=hold_s,
-        signals=SIGNALS,
+        signals=signals,
         truth=TRUTH if swing else (),
         prepare=before_start,
     )
@@ -600,6 +632,35 @@ ROWS: dict[str, RowSpec] = {
 }
 
 
+def g1_evaluate(plant: Plant | None, traces: bool) -> tuple[dict, dict]:
+    from runtime.experiments.tune import g1_evaluate as run  # tune imports this module
+
+    return run(plant, traces)
+
+
+def g1_target(kind: str) -> str:
+    from runtime.experiments.tune import g1_target as target
+
+    return target(kind)
+
+
+def g1_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    from runtime.experiments.tune import g1_judge as judge
+
+    return judge(fig, kind)
+
+
+ROWS["G1"] = RowSpec(
+    "G1 gain tuning by genetic algorithm",
+    "kp = 4.68 / 4.72 / 19.71 from f = sum(RMS(e) + RMS(du/dt))",
+    g1_evaluate,
+    g1_target,
+    g1_judge,
+    ("f_hand", "f_best", "change_pct", "kp_slew", "kp_main", "kp_knuckle"),
+    cost=3.0,
+)
+
+
 def _finite(figures: dict) -> dict:
     """NaN (nothing to remove above the floor, no swing to cut) as None: valid JSON."""
     return {
@@ -619,39 +680,34 @@ def evaluate(plant: Plant, row: str, traces: bool = False) -> dict:
     return {"figures": _finite(figures), "traces": series}
 
 
+def evaluate_task(task: tuple[Plant, str, bool]) -> dict:
+    """``evaluate(*task)``: the unit of work the evaluation layer maps."""
+    return evaluate(*task)
+
+
 def run_tasks(
-    tasks: Sequence[tuple[Plant, str, bool]], jobs: int, progress: bool = True
+    tasks: Sequence[tuple[Plant, str, bool]],
+    jobs: int = JOBS,
+    progress: bool = True,
+    pool: Pool | None = None,
 ) -> list[dict]:
-    """evaluate() over ``tasks`` on ``jobs`` processes; results in the tasks' order. The costly
-    rows start first, so the processes finish close together."""
-    t0 = time.monotonic()
+    """evaluate() over ``tasks`` on ``pool`` (default: ``jobs`` local processes); results in
+    the tasks' order. The costly rows start first, so the workers finish close together. On
+    Ctrl-C raises ``Interrupted`` with the results that had finished."""
     order = sorted(range(len(tasks)), key=lambda i: -ROWS[tasks[i][1]].cost)
+    bar = Progress(len(tasks), progress)
 
     def note(i: int, r: dict) -> None:
-        if progress:
-            plant, row, _ = tasks[i]
-            state = "error" if "error" in r else "done"
-            print(
-                f"  {row} on {plant.name}: {state} at {time.monotonic() - t0:.0f} s",
-                file=sys.stderr,
-                flush=True,
-            )
+        plant, row, _ = tasks[i]
+        bar.note(f"{row} on {plant.name}: {'error' if 'error' in r else 'done'}")
 
-    results: list[dict] = [{} for _ in tasks]
-    if jobs <= 1 or len(tasks) <= 1:
-        for i in order:
-            results[i] = evaluate(*tasks[i])
-            note(i, results[i])
-        return results
-    # spawn: a fresh interpreter per worker (numba's compiled kernel comes from its cache)
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-        futures = {pool.submit(evaluate, *tasks[i]): i for i in order}
-        for fut in as_completed(futures):
-            i = futures[fut]
-            results[i] = fut.result()
-            note(i, results[i])
-    return results
+    own = pool is None
+    pool = Pool(min(jobs, max(len(tasks), 1))) if own else pool
+    try:
+        return pool.map(evaluate_task, tasks, on_result=note, order=order)
+    finally:
+        if own:
+            pool.close()
 
 
 def judged(row: str, kind: str, result: dict) -> dict:
@@ -803,9 +859,12 @@ def plot_row(row: str, traces: dict[str, dict]) -> str | None:
 
 
 # ---- the plant survey (--plants N) -------------------------------------------------------------
-def plant_survey(n: int, seed: int, rows: Sequence[str], base: Plant, jobs: int) -> dict:
+def plant_survey(
+    n: int, seed: int, rows: Sequence[str], base: Plant, jobs: int, pool: Pool | None = None
+) -> dict:
     """Every row on ``n`` seeded random variants of ``base`` (plant_emulator.variants), each
-    judged against the base plant's targets; the spread (min, median, max) of each figure."""
+    judged against the base plant's targets; the spread (min, median, max) of each figure.
+    On Ctrl-C the variants whose rows had all finished are reported (``interrupted``)."""
     from plant_emulator.variants import RANGES, make_variants
 
     variants = make_variants(n, seed, base.path)
@@ -813,12 +872,20 @@ def plant_survey(n: int, seed: int, rows: Sequence[str], base: Plant, jobs: int)
         Plant(v.name, v.data, v.origin, v.path, base.kind, payload=v.payload_mass) for v in variants
     ]
     tasks = [(p, row, False) for p in plants for row in rows]
-    results = dict(zip(((t[1], t[0].name) for t in tasks), run_tasks(tasks, jobs), strict=True))
+    interrupted = False
+    try:
+        out = dict(enumerate(run_tasks(tasks, jobs, pool=pool)))
+    except Interrupted as stop:
+        out, interrupted = stop.partial, True
+    results = {(tasks[i][1], tasks[i][0].name): r for i, r in out.items()}
     out_variants = []
     for v, p in zip(variants, plants, strict=True):
+        if not all((row, p.name) in results for row in rows):
+            continue  # interrupted before this variant finished
         cells = {row: judged(row, p.kind, results[(row, p.name)]) for row in rows}
         out_variants.append({"name": p.name, "drawn": v.drawn, "rows": cells})
     return {
+        "interrupted": interrupted,
         "commit": source_version(),
         "base": base.origin,
         "targets": base.kind,
@@ -916,34 +983,58 @@ def random_path(rng: np.random.Generator, planar: bool) -> list[list[float]]:
     return [*pts, [home[a] for a in AXES]]
 
 
-def survey(n: int, seed: int, plant: Plant | None = None) -> list[dict]:
+def survey_tasks(n: int, seed: int, plant: Plant | None = None) -> list[tuple]:
+    """The survey's units of work: (plant, planar, controller, points) per random path, drawn
+    here from the one seeded generator, so the paths do not depend on where they run."""
+    rng = np.random.default_rng(seed)
+    return [
+        (plant, planar, controller, random_path(rng, planar))
+        for planar, controller in ((True, "anti_swing_2d"), (False, "anti_swing_3d_pf"))
+        for _ in range(n)
+    ]
+
+
+def survey_path(task: tuple) -> dict:
+    """One survey path: no anti-swing against ``controller``, the forced-swing floor."""
+    plant, planar, controller, pts = task
+    home = "reproduce_c1" if planar else "reproduce_c2"  # the start the path returns to
+    none = simulate("no_anti_swing", pts, payload=PAYLOAD, start=home, plant=plant)[0]
+    ours = simulate(controller, pts, payload=PAYLOAD, start=home, plant=plant)[0]
+    floor = forced_swing_floor(none, ZETA_DESIGN, WIRE)
+    rms0, rms1 = swing_rms(none), swing_rms(ours)
+    row = {"controller": controller, "points": pts, "duration_s": round(float(none.t[-1]), 1)}
+    for i, angle in enumerate(("alpha", "beta")[: 1 if planar else 2]):
+        r0, r1, f = rms0[i], rms1[i], floor[i]
+        row[angle] = {
+            "none_mrad": r0 * 1e3,
+            "ours_mrad": r1 * 1e3,
+            "floor_mrad": f * 1e3,
+            "change": r1 / r0 - 1,
+            "floor_change": f / r0 - 1,
+            # None where the swing never rose above the floor (nothing to remove)
+            "removed_share": None if r0 <= f else removed_share(r0, r1, f),
+        }
+    return row
+
+
+def survey(
+    n: int, seed: int, plant: Plant | None = None, pool: Pool | None = None, progress: bool = False
+) -> list[dict]:
     """The C1 and C2 controllers on ``n`` seeded random paths each: how far the reduction and
     the forced-swing floor move with the path, i.e. how much a "-80 %" row says about the
-    controller and how much about the path it was measured on."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    for planar, controller in ((True, "anti_swing_2d"), (False, "anti_swing_3d_pf")):
-        for _ in range(n):
-            pts = random_path(rng, planar)
-            home = "reproduce_c1" if planar else "reproduce_c2"  # the start the path returns to
-            none = simulate("no_anti_swing", pts, payload=PAYLOAD, start=home, plant=plant)[0]
-            ours = simulate(controller, pts, payload=PAYLOAD, start=home, plant=plant)[0]
-            floor = forced_swing_floor(none, ZETA_DESIGN, WIRE)
-            rms0, rms1 = swing_rms(none), swing_rms(ours)
-            row = {"controller": controller, "points": pts, "duration_s": round(none.t[-1], 1)}
-            for i, angle in enumerate(("alpha", "beta")[: 1 if planar else 2]):
-                r0, r1, f = rms0[i], rms1[i], floor[i]
-                row[angle] = {
-                    "none_mrad": r0 * 1e3,
-                    "ours_mrad": r1 * 1e3,
-                    "floor_mrad": f * 1e3,
-                    "change": r1 / r0 - 1,
-                    "floor_change": f / r0 - 1,
-                    # None where the swing never rose above the floor (nothing to remove)
-                    "removed_share": None if r0 <= f else removed_share(r0, r1, f),
-                }
-            rows.append(row)
-    return rows
+    controller and how much about the path it was measured on. On Ctrl-C raises
+    ``Interrupted`` with the paths that had finished (in ``partial``)."""
+    tasks = survey_tasks(n, seed, plant)
+    bar = Progress(len(tasks), progress)
+    own = pool is None
+    pool = Pool(1) if own else pool
+    try:
+        return pool.map(
+            survey_path, tasks, on_result=lambda i, r: bar.note(f"{r['controller']} path {i}")
+        )
+    finally:
+        if own:
+            pool.close()
 
 
 def print_survey(rows: list[dict]) -> None:
@@ -1001,6 +1092,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--jobs", type=int, default=JOBS, help=f"processes to run rows on (default {JOBS})"
     )
+    ap.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the Dask cluster of this scheduler (tcp://HOST:PORT) instead of --jobs",
+    )
     args = ap.parse_args(argv)
 
     def refuse(message: str) -> int:
@@ -1025,8 +1121,27 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         return refuse(str(exc))
 
+    try:
+        pool = Pool(args.jobs, args.scheduler)
+    except (ConnectionError, ValueError) as exc:
+        print(f"crane reproduce: {exc}", file=sys.stderr)
+        return 1
+    with pool:
+        return _run(args, names, plants, pool)
+
+
+def _run(args: argparse.Namespace, names: list[str], plants: list[Plant], pool: Pool) -> int:
     if args.survey is not None:
-        rows = survey(args.survey, args.seed, plants[0] if args.plant else None)
+        try:
+            rows = survey(args.survey, args.seed, plants[0] if args.plant else None, pool, True)
+        except Interrupted as stop:  # keep the paths that finished
+            rows = [stop.partial[i] for i in sorted(stop.partial)]
+            _write("survey.json", json.dumps(rows, indent=2))
+            print(
+                f"crane reproduce: interrupted; {len(rows)} paths kept in {OUT / 'survey.json'}",
+                file=sys.stderr,
+            )
+            return 130
         if args.json:
             print(json.dumps(rows, indent=2))
         else:
@@ -1035,16 +1150,28 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.plants is not None:
         base = plants[0] if args.plant else plant_of("nominal")
-        data = plant_survey(args.plants, args.seed, names, base, args.jobs)
+        data = plant_survey(args.plants, args.seed, names, base, args.jobs, pool)
         if args.json:
             print(json.dumps(data, indent=2))
         else:
             print_plant_survey(data)
         _write("plants.json", json.dumps(data, indent=2))
+        if data["interrupted"]:
+            print(
+                f"crane reproduce: interrupted; {len(data['variants'])} finished variants kept "
+                f"in {OUT / 'plants.json'}",
+                file=sys.stderr,
+            )
+            return 130
         return 0
 
     tasks = [(p, row, True) for row in names for p in plants]
-    out = run_tasks(tasks, args.jobs)
+    try:
+        out = run_tasks(tasks, pool=pool)
+    except Interrupted as stop:
+        done = [f"{tasks[i][1]} on {tasks[i][0].name}" for i in sorted(stop.partial)]
+        print(f"crane reproduce: interrupted after {', '.join(done) or 'nothing'}", file=sys.stderr)
+        return 130
     results = {(row, p.name): r for (p, row, _), r in zip(tasks, out, strict=True)}
     for row in names:
         plot_row(row, {p.name: results[(row, p.name)].get("traces", {}) for p in plants})

@@ -1,0 +1,659 @@
+"""`crane tune PATH`: the position gains kp by the seed's genetic algorithm, on the emulator.
+
+The objective is the seed's (Eq. 3.15, Paper A Eq. 30): f = sum over the path's axes of
+C1_i RMS(e_i) + C2_i RMS(du_i/dt), e = x_ref - x as the controller sees it, u the valve
+command, du/dt its backward difference over the 10 ms tick; C1 = [1 1/rad, 1 1/m, 1 1/m],
+C2 = [1 s, 1 s, 1 s] by default (``--weights-e``, ``--weights-du``, one per axis).
+
+The GA is the seed's procedure (sec. 2.5) built from DEAP's operators: the population sorted,
+the best 20 % the parents, 80 % of the next generation by blend crossover of two random parents
+(``tools.cxBlend``, Eq. 2.119), 18 % by mutation of a random parent (``tools.mutGaussian``
+with the spread of Eq. 2.120-2.121's uniform range), the best 2 % (at least one) copied
+unchanged (elitism: the best f never rises), every gain limited to its bounds (Eq. 2.124) and
+rounded to 0.01 (the crane file's precision), so a candidate seen before is not simulated
+again. The first individual is the crane file's gains (the hand gains, f_hand); the others
+are drawn in the bounds, by default a factor of 4 either side of the crane file's gains.
+
+Every candidate is one simulation on the evaluation layer (runtime.experiments.evaluate):
+local processes, or a Dask cluster with ``--scheduler``. DIR/evaluations.jsonl records the
+run (plant, path, seed, library versions, then every evaluation as it finishes), so
+``--resume`` replays the same seeded search with the recorded evaluations and simulates only
+what is missing; DIR/result.json holds f_hand, f_best and the gains; DIR/crane.diff is the
+tuned gains as a change to the crane file, for the user to review and apply (the crane file
+itself is never written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import difflib
+import json
+import math
+import platform
+import random
+import re
+import sys
+import time
+from collections.abc import Callable, Sequence
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from config import ConfigError
+from runtime.experiments.evaluate import JOBS, Interrupted, Pool
+from runtime.experiments.reproduce import Plant, plant_of, simulate, source_version
+
+TS = 0.01
+DEFAULT_FACTOR = 4.0  # bounds: the crane file's gain / 4 .. x 4
+GAIN_STEP = 0.01  # gains rounded to the crane file's precision before they are simulated
+PARENTS = 0.20  # the seed's sec. 2.5: the best 20 % are the parents
+CROSSOVER = 0.80  # 80 % of a generation by crossover
+ELITE = 0.02  # the best 2 % copied (at least one)
+BLEND = 0.1  # Eq. 2.119's b: U in [-b, 1 + b], a little outside the parents
+MUTATION_RANGE = 0.2  # km of Eq. 2.120: the mutation range is 20 % of the bounds
+RECORD = "evaluations.jsonl"
+RESULT = "result.json"
+DIFF = "crane.diff"
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """What one evaluation needs besides the gains: picklable, the same on every worker."""
+
+    plant: Plant
+    path: str  # the path file, as given (named in the record)
+    points: tuple[tuple[float, ...], ...]
+    speeds: tuple[float, ...] | None
+    start: tuple[tuple[str, float], ...]  # the start pose
+    controller: str
+    axes: tuple[str, ...]
+    blocks: tuple[str, ...]  # the block whose kp is each axis's gain
+    payload: float
+    wire_length: float
+    settle_s: float
+    weights_e: tuple[float, ...]
+    weights_du: tuple[float, ...]
+
+    def header(self) -> dict:
+        """What identifies the search in the record (a resumed run must match it)."""
+        return {
+            "plant": {"name": self.plant.name, "file": self.plant.origin, "data": self.plant.data},
+            "path": self.path,
+            "points": [list(p) for p in self.points],
+            "controller": self.controller,
+            "axes": list(self.axes),
+            "blocks": list(self.blocks),
+            "payload_kg": self.payload,
+            "wire_length_m": self.wire_length,
+            "settle_s": self.settle_s,
+            "weights_e": list(self.weights_e),
+            "weights_du": list(self.weights_du),
+        }
+
+
+def objective(res, axes: Sequence[str], we: Sequence[float], wdu: Sequence[float]) -> dict:
+    """f of a run (Eq. 3.15) and its terms per axis, from the recorded x_ref, x and u."""
+    terms, f = {}, 0.0
+    for a, ce, cdu in zip(axes, we, wdu, strict=True):
+        e = res[f"path.x_ref_{a}"] - res[f"x_{a}"]
+        du = np.diff(res[f"u_{a}"]) / TS
+        rms_e = float(np.sqrt(np.mean(e * e)))
+        rms_du = float(np.sqrt(np.mean(du * du))) if len(du) else 0.0
+        terms[a] = {"rms_e": rms_e, "rms_du": rms_du}
+        f += ce * rms_e + cdu * rms_du
+    return {"f": f, "terms": terms}
+
+
+def evaluate_gains(task: tuple[Problem, tuple[float, ...]]) -> dict:
+    """One candidate: the path simulated with these gains, f and its terms (or the error that
+    ended the run: a faulted run is no candidate). The evaluation layer's unit of work."""
+    problem, gains = task
+    signals = [f"{s}{a}" for a in problem.axes for s in ("path.x_ref_", "x_", "u_")]
+    try:
+        res = simulate(
+            problem.controller,
+            [list(p) for p in problem.points],
+            payload=problem.payload,
+            hold_s=problem.settle_s,
+            overrides={b: {"kp": k} for b, k in zip(problem.blocks, gains, strict=True)},
+            start=dict(problem.start),
+            swing=False,
+            plant=problem.plant,
+            signals=signals,
+            wire_length=problem.wire_length,
+            speeds=None if problem.speeds is None else list(problem.speeds),
+        )[0]
+    except (RuntimeError, ValueError) as exc:
+        return {"gains": list(gains), "f": None, "error": f"{type(exc).__name__}: {exc}"[:300]}
+    return {
+        "gains": list(gains),
+        **objective(res, problem.axes, problem.weights_e, problem.weights_du),
+    }
+
+
+def make_problem(
+    path: str | Path,
+    plant: Plant,
+    controller: str = "path_p_ff",
+    payload: float = 62.5,
+    wire_length: float = 2.0,
+    settle_s: float = 2.0,
+    weights_e: Sequence[float] | None = None,
+    weights_du: Sequence[float] | None = None,
+) -> tuple[Problem, tuple[float, ...], str]:
+    """The problem of tuning ``controller``'s kp on ``path``; the hand gains (the chain's, from
+    the crane file unless the chain overrides them) and the crane file."""
+    from plant_emulator.model import DEFAULT_POSE
+    from runtime.apps.sim_command import controller_file, path_axes
+    from runtime.core.chain import Chain, load_controller
+    from runtime.core.paths import load_path
+
+    cfg = load_controller(controller_file(controller))
+    axes = path_axes(cfg)
+    spec = load_path(path, cfg.crane, axes)
+    chain = Chain(cfg, profile=False)
+    blocks, hand = [], []
+    for a in axes:
+        nodes = [n for n in chain.nodes if n.axis == a and "kp" in type(n.block).tunable]
+        if len(nodes) != 1:
+            raise ConfigError(
+                cfg.name,
+                "blocks",
+                f"expected one block with a tunable kp for {a}, got {len(nodes)}",
+            )
+        blocks.append(nodes[0].name)
+        hand.append(float(nodes[0].block.kp))
+    start = {**DEFAULT_POSE, **spec.start}
+    n = len(axes)
+    we = tuple(float(w) for w in (weights_e or [1.0] * n))
+    wdu = tuple(float(w) for w in (weights_du or [1.0] * n))
+    if len(we) != n or len(wdu) != n:
+        raise ValueError(f"give one weight per axis ({', '.join(axes)})")
+    problem = Problem(
+        plant,
+        str(path),
+        tuple(tuple(p) for p in spec.resolve([start[a] for a in axes])),
+        tuple(spec.speeds) if any(s != 1.0 for s in spec.speeds) else None,
+        tuple(sorted(start.items())),
+        controller,
+        axes,
+        tuple(blocks),
+        float(payload),
+        float(wire_length),
+        float(settle_s),
+        we,
+        wdu,
+    )
+    return problem, tuple(hand), cfg.crane.file
+
+
+# ---- the genetic algorithm ------------------------------------------------------------------
+def _rounded(x: Sequence[float], lo: Sequence[float], hi: Sequence[float]) -> tuple[float, ...]:
+    """Within the bounds (Eq. 2.124), on the 0.01 grid (the bounds' own grid points)."""
+    out = []
+    for v, a, b in zip(x, lo, hi, strict=True):
+        v = min(max(v, a), b)
+        out.append(round(round(v / GAIN_STEP) * GAIN_STEP, 2))
+    return tuple(out)
+
+
+@contextlib.contextmanager
+def _seeded(state: list) -> object:
+    """DEAP's operators draw from the module ``random``: the GA's own generator state is put
+    in for the operators and taken out again, so nothing else in the process shifts it."""
+    outside = random.getstate()
+    random.setstate(state[0])
+    try:
+        yield
+    finally:
+        state[0] = random.getstate()
+        random.setstate(outside)
+
+
+@dataclasses.dataclass
+class Search:
+    """The seed's GA over the gains; ``evaluate(candidates)`` -> their results, in order."""
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    hand: tuple[float, ...]
+    population: int
+    seed: int
+
+    def run(
+        self,
+        generations: int,
+        evaluate: Callable[[list[tuple[float, ...]]], list[dict]],
+        on_generation: Callable[[int, dict], None] | None = None,
+    ) -> dict:
+        from deap import base, creator, tools
+
+        if not hasattr(creator, "CraneTuneFitness"):
+            creator.create("CraneTuneFitness", base.Fitness, weights=(-1.0,))
+            creator.create("CraneTuneIndividual", list, fitness=creator.CraneTuneFitness)
+        ind_class = creator.CraneTuneIndividual
+        state = [random.Random(self.seed).getstate()]
+        seen: dict[tuple[float, ...], dict] = {}
+        lo, hi = self.lo, self.hi
+        sigma = [MUTATION_RANGE * (b - a) / math.sqrt(12.0) for a, b in zip(lo, hi, strict=True)]
+        with _seeded(state):
+            pop = [ind_class(_rounded(self.hand, lo, hi))]
+            while len(pop) < self.population:
+                pop.append(
+                    ind_class(
+                        _rounded(
+                            [random.uniform(a, b) for a, b in zip(lo, hi, strict=True)], lo, hi
+                        )
+                    )
+                )
+        history = []
+        n_parents = max(2, round(PARENTS * self.population))
+        n_elite = max(1, round(ELITE * self.population))
+        n_cx = round(CROSSOVER * self.population)
+        for gen in range(generations + 1):  # generation 0: the initial population
+            new = list(dict.fromkeys(tuple(ind) for ind in pop if tuple(ind) not in seen))
+            for cand, r in zip(new, evaluate(new), strict=True):
+                seen[cand] = r
+            for ind in pop:
+                f = seen[tuple(ind)]["f"]
+                ind.fitness.values = (math.inf if f is None else f,)
+            best = tools.selBest(pop, 1)[0]
+            history.append(
+                {"generation": gen, "best_f": best.fitness.values[0], "best": list(best)}
+            )
+            if on_generation is not None:
+                on_generation(
+                    gen, {"best": tuple(best), "f": best.fitness.values[0], "new": len(new)}
+                )
+            if gen == generations:
+                break
+            ranked = tools.selBest(pop, len(pop))
+            parents = ranked[:n_parents]
+            with _seeded(state):
+                children = [ind_class(p) for p in ranked[:n_elite]]  # elitism
+                while len(children) < n_elite + n_cx and len(children) < self.population:
+                    a, b = random.sample(parents, 2)
+                    c1, _ = tools.cxBlend(ind_class(a), ind_class(b), BLEND)
+                    children.append(ind_class(_rounded(c1, lo, hi)))
+                while len(children) < self.population:
+                    (m,) = tools.mutGaussian(ind_class(random.choice(parents)), 0.0, sigma, 1.0)
+                    children.append(ind_class(_rounded(m, lo, hi)))
+            pop = children
+        best_f = min((r["f"] for r in seen.values() if r["f"] is not None), default=math.inf)
+        best = min((c for c, r in seen.items() if r["f"] == best_f), default=None)
+        return {"best": best, "f_best": best_f, "history": history, "evaluated": seen}
+
+
+def versions() -> dict:
+    """The libraries a result depends on, and the source it ran."""
+    out = {"python": platform.python_version(), "crane-runtime": source_version()}
+    for pkg in ("numpy", "numba", "deap", "dask", "distributed"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+# ---- the record, the result and the diff ------------------------------------------------------
+def _load_record(path: Path, header: dict) -> dict[tuple[float, ...], dict]:
+    """The evaluations a run recorded, if its search is this one (else ValueError)."""
+    lines = path.read_text().splitlines()
+    if not lines:
+        return {}
+    first = json.loads(lines[0])
+    mismatched = [k for k, v in header.items() if first.get(k) != v]
+    if mismatched:
+        raise ValueError(f"{path} records another search ({', '.join(mismatched)} differ)")
+    done = {}
+    for line in lines[1:]:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # the last line of a run killed mid-write
+            continue
+        done[tuple(r["gains"])] = r
+    return done
+
+
+def crane_diff(crane_file: str, axes: Sequence[str], gains: Sequence[float], note: str) -> str:
+    """The tuned gains as a unified diff of the crane file (each axis's ``kp:`` line), paths
+    relative to the current folder when the file lies under it (``patch -p1`` / ``git apply``)."""
+    path = Path(crane_file).resolve()
+    old = path.read_text().splitlines(keepends=True)
+    new = list(old)
+    section = indent_of_axis = None
+    for i, line in enumerate(old):
+        m = re.match(r"^(\s*)(\w+):\s*(#.*)?$", line)
+        if m and m.group(1) == "":
+            section = m.group(2)
+        elif m and section == "actuators" and len(m.group(1)) == 2:
+            indent_of_axis = m.group(2)
+        km = re.match(r"^(\s+kp:\s*)([-+0-9.eE]+)(\s*)(#.*)?$", line.rstrip("\n"))
+        if km and section == "actuators" and indent_of_axis in axes:
+            k = gains[list(axes).index(indent_of_axis)]
+            value = f"{k:g}"
+            # the comment where it was, or in the file's comment column (33) when there was none
+            width = len(km.group(2)) + len(km.group(3)) if km.group(4) else 33 - len(km.group(1))
+            pad = " " * max(1, width - len(value))
+            new[i] = f"{km.group(1)}{value}{pad}# {note} (was {km.group(2)})\n"
+    try:
+        rel = path.relative_to(Path.cwd().resolve())
+    except ValueError:
+        rel = path
+    return "".join(difflib.unified_diff(old, new, f"a/{rel}", f"b/{rel}"))
+
+
+def tune(
+    problem: Problem,
+    hand: tuple[float, ...],
+    lo: tuple[float, ...],
+    hi: tuple[float, ...],
+    *,
+    seed: int,
+    generations: int,
+    population: int,
+    pool: Pool,
+    record: Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
+    """The search; evaluations stream into ``record`` as they finish (with ``resume``, the
+    ones it holds are taken from it). Raises ``Interrupted`` on Ctrl-C (the record keeps what
+    finished)."""
+    header = {"kind": "header", **problem.header(), "seed": seed, "population": population}
+    header |= {"bounds": {"lo": list(lo), "hi": list(hi)}}
+    done: dict[tuple[float, ...], dict] = {}
+    if record is not None and resume and record.exists():
+        done = _load_record(record, {k: v for k, v in header.items() if k != "kind"})
+    out = None
+    if record is not None:
+        fresh = not (resume and record.exists())
+        out = record.open("w" if fresh else "a")
+        if fresh:
+            out.write(json.dumps({**header, "versions": versions()}) + "\n")
+            out.flush()
+    t0 = time.monotonic()
+    simulated = [0]
+
+    def evaluate(cands: list[tuple[float, ...]]) -> list[dict]:
+        todo = [c for c in cands if c not in done]
+
+        def got(i: int, r: dict) -> None:
+            done[todo[i]] = r
+            simulated[0] += 1
+            if out is not None:  # as it finishes: a Ctrl-C keeps it
+                out.write(json.dumps(r) + "\n")
+                out.flush()
+
+        pool.map(evaluate_gains, [(problem, c) for c in todo], on_result=got)
+        return [done[c] for c in cands]
+
+    def shown(gen: int, g: dict) -> None:
+        if progress:
+            rate = simulated[0] / max(time.monotonic() - t0, 1e-9)
+            gains = " / ".join(f"{k:g}" for k in g["best"])
+            print(
+                f"generation {gen}/{generations}: best f {g['f']:.5g} (kp {gains}), "
+                f"{simulated[0]} simulated, {rate:.2f} evaluations/s",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    try:
+        found = Search(lo, hi, hand, population, seed).run(generations, evaluate, shown)
+    finally:
+        if out is not None:
+            out.close()
+    wall = time.monotonic() - t0
+    hand_r = found["evaluated"][_rounded(hand, lo, hi)]
+    best = found["best"]
+    return {
+        "f_hand": hand_r["f"],
+        "f_best": found["f_best"],
+        "gains": dict(zip(problem.axes, best, strict=True)) if best else None,
+        "gains_hand": dict(zip(problem.axes, hand, strict=True)),
+        "terms_hand": hand_r.get("terms"),
+        "terms_best": found["evaluated"][best].get("terms") if best else None,
+        "evaluations": len(found["evaluated"]),
+        "simulated": simulated[0],
+        "evaluations_per_s": simulated[0] / wall if wall > 0 and simulated[0] else None,
+        "wall_s": wall,
+        "history": found["history"],
+        "seed": seed,
+        "generations": generations,
+        "population": population,
+        "bounds": {a: [lo[i], hi[i]] for i, a in enumerate(problem.axes)},
+        "weights": {"e": list(problem.weights_e), "du": list(problem.weights_du)},
+        "plant": {"name": problem.plant.name, "file": problem.plant.origin},
+        "path": problem.path,
+        "controller": problem.controller,
+        "backend": pool.description,
+        "versions": versions(),
+    }
+
+
+def bounds_of(
+    hand: Sequence[float], axes: Sequence[str], factor: float, explicit: dict[str, tuple]
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    lo = tuple(
+        explicit.get(a, (k / factor, k * factor))[0] for a, k in zip(axes, hand, strict=True)
+    )
+    hi = tuple(
+        explicit.get(a, (k / factor, k * factor))[1] for a, k in zip(axes, hand, strict=True)
+    )
+    return lo, hi
+
+
+# ---- G1 in the reproduction report ------------------------------------------------------------
+G1_PATH = "demo"  # the Paper A style 3-actuator path (config/paths/demo.yaml)
+G1_SEED = 1
+G1_GENERATIONS = 6
+G1_POPULATION = 10
+SEED_GAINS = (4.68, 4.72, 19.71)  # Table 3.2, Paper A Table 4
+
+
+def g1_evaluate(plant: Plant | None, traces: bool) -> tuple[dict, dict]:
+    """G1: the seed's GA on the demo path from the crane file's gains (which are the seed's),
+    a fixed seed, in this process (a reproduce row is itself one unit of work)."""
+    from config import CONFIG_DIR
+
+    plant = plant or plant_of("nominal")
+    problem, hand, _ = make_problem(CONFIG_DIR / "paths" / f"{G1_PATH}.yaml", plant)
+    lo, hi = bounds_of(hand, problem.axes, DEFAULT_FACTOR, {})
+    with Pool(1) as pool:
+        r = tune(
+            problem,
+            hand,
+            lo,
+            hi,
+            seed=G1_SEED,
+            generations=G1_GENERATIONS,
+            population=G1_POPULATION,
+            pool=pool,
+            progress=False,
+        )
+    figures = {
+        "f_hand": r["f_hand"],
+        "f_best": r["f_best"],
+        "change_pct": 100 * (r["f_best"] / r["f_hand"] - 1),
+        "evaluations": r["evaluations"],
+        **{f"kp_{a}_hand": k for a, k in r["gains_hand"].items()},
+        **{f"kp_{a}": k for a, k in r["gains"].items()},
+        **{f"rms_e_{a}_mm": t["rms_e"] * 1e3 for a, t in r["terms_best"].items()},
+        **{f"rms_du_{a}": t["rms_du"] for a, t in r["terms_best"].items()},
+    }
+    return figures, {}
+
+
+def g1_target(kind: str) -> str:
+    return (
+        f"the GA (seed {G1_SEED}, {G1_GENERATIONS} generations of {G1_POPULATION}) lowers f of "
+        "Eq. 3.15 against the hand gains on the demo path; the same seed, the same gains"
+    )
+
+
+def g1_judge(fig: dict, kind: str) -> tuple[str, bool]:
+    seed = " / ".join(f"{k:g}" for k in SEED_GAINS)
+    hand = " / ".join(f"{fig[f'kp_{a}_hand']:g}" for a in ("slew", "main", "knuckle"))
+    tuned = " / ".join(f"{fig[f'kp_{a}']:g}" for a in ("slew", "main", "knuckle"))
+    text = (
+        f"f {fig['f_hand']:.4f} with the hand gains (kp {hand}; the seed's GA: {seed}) -> "
+        f"{fig['f_best']:.4f} tuned ({fig['change_pct']:+.1f} %), kp {tuned} after "
+        f"{fig['evaluations']:.0f} evaluations; RMS e "
+        + " / ".join(f"{fig[f'rms_e_{a}_mm']:.2f}" for a in ("slew", "main", "knuckle"))
+        + " mrad/mm/mm, RMS du/dt "
+        + " / ".join(f"{fig[f'rms_du_{a}']:.3f}" for a in ("slew", "main", "knuckle"))
+        + " 1/s"
+    )
+    return text, fig["f_best"] < fig["f_hand"]
+
+
+# ---- the command ------------------------------------------------------------------------------
+def _floats(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected numbers separated by commas, got {text!r}"
+        ) from None
+    if not all(math.isfinite(v) and v >= 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected finite numbers >= 0, got {text!r}")
+    return vals
+
+
+def _bound(text: str) -> tuple[str, tuple[float, float]]:
+    m = re.fullmatch(r"(\w+)=([0-9.eE+-]+):([0-9.eE+-]+)", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected AXIS=LO:HI, got {text!r}")
+    lo, hi = float(m.group(2)), float(m.group(3))
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+        raise argparse.ArgumentTypeError(f"expected 0 <= LO < HI, got {text!r}")
+    return m.group(1), (lo, hi)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return v
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="crane tune", description=__doc__.splitlines()[0])
+    ap.add_argument("path", help="path YAML file the gains are tuned on")
+    ap.add_argument("--out", required=True, help="folder for result.json, the record, the diff")
+    ap.add_argument("--seed", type=int, default=1, help="the GA's random seed (default 1)")
+    ap.add_argument("--generations", type=_positive_int, default=10, help="default 10")
+    ap.add_argument("--population", type=_positive_int, default=12, help="default 12 (>= 4)")
+    ap.add_argument("--plant", default="nominal", help="plant name or file (default nominal)")
+    ap.add_argument("--controller", default="path_p_ff", help="controller name or file")
+    ap.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler (tcp://HOST:PORT)")
+    ap.add_argument("--jobs", type=_positive_int, default=JOBS, help=f"local processes ({JOBS})")
+    ap.add_argument("--payload-mass", type=float, default=62.5, help="kg (default 62.5)")
+    ap.add_argument("--weights-e", type=_floats, help="C1 per axis, e.g. 1,1,1 (default)")
+    ap.add_argument("--weights-du", type=_floats, help="C2 per axis, e.g. 1,1,1 (default)")
+    ap.add_argument(
+        "--factor",
+        type=float,
+        default=DEFAULT_FACTOR,
+        help=f"bounds: the crane file's gain / F .. x F (default {DEFAULT_FACTOR:g})",
+    )
+    ap.add_argument("--bound", type=_bound, action="append", default=[], help="AXIS=LO:HI")
+    ap.add_argument("--resume", action="store_true", help="continue the search DIR records")
+    ap.add_argument("--json", action="store_true", help="print result.json")
+    args = ap.parse_args(argv)
+
+    def fail(message: str, code: int = 1) -> int:
+        print(f"crane tune: {message}", file=sys.stderr)
+        return code
+
+    if args.population < 4:
+        return fail(
+            f"--population needs >= 4 (parents, crossover, mutation), got {args.population}", 2
+        )
+    if not (math.isfinite(args.factor) and args.factor > 1.0):
+        return fail(f"--factor needs a number > 1, got {args.factor}", 2)
+    out = Path(args.out)
+    record = out / RECORD
+    if (record.exists() or (out / RESULT).exists()) and not args.resume:
+        return fail(
+            f"{out} already holds a tuning run: --resume continues it, or name another --out"
+        )
+    try:
+        plant = plant_of(args.plant)
+        problem, hand, crane_file = make_problem(
+            args.path,
+            plant,
+            args.controller,
+            args.payload_mass,
+            weights_e=args.weights_e,
+            weights_du=args.weights_du,
+        )
+        explicit = dict(args.bound)
+        unknown = sorted(set(explicit) - set(problem.axes))
+        if unknown:
+            raise ValueError(f"--bound for {unknown}: the path's axes are {list(problem.axes)}")
+        lo, hi = bounds_of(hand, problem.axes, args.factor, explicit)
+        out.mkdir(parents=True, exist_ok=True)
+        pool = Pool(args.jobs, args.scheduler)
+    except (ConfigError, ValueError, ConnectionError) as exc:
+        return fail(str(exc))
+    except OSError as exc:
+        return fail(f"cannot write into {out}: {exc.strerror or exc}")
+    print(
+        f"tuning kp of {', '.join(problem.axes)} on {problem.path} ({plant.name} plant), seed "
+        f"{args.seed}, {args.generations} generations of {args.population}, on {pool.description}",
+        file=sys.stderr,
+    )
+    try:
+        with pool:
+            result = tune(
+                problem,
+                hand,
+                lo,
+                hi,
+                seed=args.seed,
+                generations=args.generations,
+                population=args.population,
+                pool=pool,
+                record=record,
+                resume=args.resume,
+            )
+    except Interrupted as stop:
+        return fail(
+            f"interrupted; {len(stop.partial)} evaluations of that generation finished, every "
+            f"finished evaluation is in {record}: --resume continues",
+            130,
+        )
+    except ValueError as exc:  # a record of another search
+        return fail(str(exc))
+    note = (
+        f"crane tune: f {result['f_hand']:.4g} -> {result['f_best']:.4g} on {plant.name}, "
+        f"seed {args.seed}"
+    )
+    diff = crane_diff(crane_file, problem.axes, list(result["gains"].values()), note)
+    (out / DIFF).write_text(diff)
+    result["diff"] = str(out / DIFF)
+    (out / RESULT).write_text(json.dumps(result, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{'axis':<10}{'hand kp':>10}{'tuned kp':>10}")
+        for a in problem.axes:
+            print(f"{a:<10}{result['gains_hand'][a]:>10g}{result['gains'][a]:>10g}")
+        rate = result["evaluations_per_s"]
+        print(
+            f"f {result['f_hand']:.5g} (hand) -> {result['f_best']:.5g} (tuned), "
+            f"{result['evaluations']} evaluations"
+            + (f", {rate:.2f} evaluations/s" if rate else "")
+            + f" -> {out / RESULT}"
+        )
+        print(f"the change to the crane file, to review and apply (patch -p1 < {out / DIFF}):")
+        print(diff, end="")
+    return 0
