@@ -18,6 +18,7 @@ from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.base import Block
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
 from control_blocks.deflection import LoadPressure, StaticDeflectionCompensation, TipFrequency
+from control_blocks.eha import EhaSpeedCommand, LoadHoldingLogic
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
 from control_blocks.integrators import (
@@ -253,6 +254,20 @@ BLOCK_TYPES: dict[str, BlockType] = {
     "saturation": BlockType(
         Saturation,
         lambda p, axis, ctx: Saturation(p.number("lower", -1.0), p.number("upper", 1.0)),
+    ),
+    # electro-hydrostatic actuators, Paper D Eq. 6-10 (control_blocks/eha.py)
+    "eha_speed": BlockType(
+        EhaSpeedCommand,
+        lambda p, axis, ctx: EhaSpeedCommand(
+            ctx.ts,
+            *(p.number(k) for k in EhaSpeedCommand.parameter_names()),
+        ),
+    ),
+    "load_holding": BlockType(
+        LoadHoldingLogic,
+        lambda p, axis, ctx: LoadHoldingLogic(
+            ctx.ts, p.number("e_open", 1e-4), p.number("hold_s", 0.0)
+        ),
     ),
 }
 
