@@ -20,12 +20,12 @@ test: $(STAMP) vcan-provision
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest --ignore=tests/test_vcan_socketcan.py
-	$(BIN)/pytest -v -rs tests/test_vcan_socketcan.py
+	$(BIN)/pytest -vv -rs tests/test_vcan_socketcan.py
 
 # The vcan HIL tests alone: SocketCAN on this host, else a PREEMPT_RT guest under qemu
-# (about 4 minutes on a 2-core machine without KVM, most of it the emulated guest).
+# (2-3 minutes on a 2-core machine without KVM: guest boot 30-60 s, its run 60-100 s).
 test-vcan: $(STAMP) vcan-provision
-	$(BIN)/pytest -v -rs tests/test_vcan_socketcan.py
+	$(BIN)/pytest -vv -rs tests/test_vcan_socketcan.py
 
 # Debian packages the vcan guest needs (qemu, the RT kernel, busybox, can-utils), as root;
 # never fails: without them the vcan tests skip and say what is missing.

@@ -6,15 +6,17 @@ as two processes exchanging only CAN frames on vcan0, which deploy/vcan-setup.sh
 candump (can-utils) records the bus. tests/vcan_guest/scenario.py drives it as an operator
 would. Where this host's kernel has SocketCAN (and we are root) it runs here; elsewhere
 (these machines) in Debian's real-time kernel booted under qemu by virtme-ng, once for this
-module, the host's filesystem shared read-only and only the test's folder writable. The tests
-below judge what the run left there: candump's log, the runtime's summary and telemetry, the
-devices' counters, `crane doctor --json`.
+module, the host's filesystem shared read-only and only the run's folder writable
+(/tmp/crane-vcan/run-*, the last run kept). The guest has no network device, only loopback
+(the operator's Zenoh session). The tests below judge what the run left there: candump's log,
+the runtime's summary, telemetry and HAL log, the devices' counters, `crane doctor --json`.
 
 In the emulated guest the CPU is 20-40x slower than the host (no KVM here; measured: a CAN
 frame's encode 0.8 ms, decode 0.4 ms), too slow for the devices' 1350 frames a second, so the
 guest runs the same loop slowed down 10x: a 100 ms period for the runtime and the devices, and
-only the sensors the chain reads on the bus. The valves' watchdog is 3 s there (30 periods, not
-10): the emulated runtime stops for over a second at times (seen: 1.1 s without a command). A
+only the sensors the chain reads on the bus (a tick there takes 28 ms at the median, 160 ms at
+p99). The valves' watchdog is 3 s there (30 periods, not 10): under a loaded host the emulated
+runtime has gone over a second without a command. A
 sensor reads MISSING after 300 periods of 10 ms (3 s): the runtime's HAL stamps the frames it
 drains with the time the drain began, and the first drain of the start-up backlog takes over a
 second in here. Timing there means nothing; what is checked is behaviour. The 10 ms and

@@ -1,5 +1,7 @@
 # HIL on a Linux host with kernel CAN: the emulator's CAN devices and the runtime exchange only
-# CAN frames on vcan0 (create it with deploy/vcan-setup.sh).
+# CAN frames on vcan0 (create it with deploy/vcan-setup.sh). The vcan HIL tests
+# (tests/test_vcan_socketcan.py) run this HAL section, in a PREEMPT_RT guest where the host has
+# no SocketCAN.
 controller: ../controllers/path_p_ff.yaml
 crane_id: hmf1
 clock: realtime

@@ -6,8 +6,8 @@ config/run/hil_vcan.yaml's HAL) as two processes talking only CAN on vcan0, and 
 operator would over Zenoh on loopback:
 
 1. a path, with one bad-CRC frame and one alive-counter jump on Stroke_Main during it;
-2. the runtime frozen (SIGSTOP) for 0.6 s: the valves' 100 ms watchdog latches, the runtime
-   sees the valve fault; then an operator reset (ValveReset on the bus);
+2. the runtime frozen (SIGSTOP) for longer than the valves' watchdog (``--command-timeout``):
+   the valves latch, the runtime sees the valve fault; then an operator reset (ValveReset);
 3. a second path, during which Stroke_Knuckle goes silent: MISSING, safe state.
 
 Then `crane doctor --json` reports the machine (the host decodes the log with `cantools decode`).
