@@ -124,7 +124,7 @@ class Pool:
         # result the cluster happens to hold; the result is the same either way
         futures = [client.submit(fn, tasks[i], pure=False) for i in order]
         index = {f.key: i for f, i in zip(futures, order, strict=True)}
-        seq = as_completed(futures)
+        seq = as_completed(futures, loop=client.loop)
         try:
             for fut in seq:
                 i = index[fut.key]
