@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/crane demo
 
 # The vcan HIL tests run on their own, verbose, so the output names each check they made.
-test: $(STAMP) vcan-provision
+test: $(STAMP) vcan-provision browser-provision
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest --ignore=tests/test_vcan_socketcan.py
@@ -31,6 +31,11 @@ test-vcan: $(STAMP) vcan-provision
 # never fails: without them the vcan tests skip and say what is missing.
 vcan-provision:
 	-sh deploy/vcan-guest-provision.sh
+
+# Debian's chromium and chromium-driver for the HMI's browser test, as root; never fails:
+# without them the browser tests skip and say so.
+browser-provision:
+	-sh deploy/provision-browser.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
