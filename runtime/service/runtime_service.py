@@ -337,7 +337,14 @@ class RuntimeService:
                 "rms_alpha": math.sqrt(self._swing[0] / n),
                 "rms_beta": math.sqrt(self._swing[1] / n),
             }
-            out["energy_j"] = self.hal.truth.energy_drawn
+            tr = self.hal.truth
+            # on the same terms for valves and EHAs: pump shaft + drives' electrical energy
+            out["energy_j"] = tr.energy_consumed
+            out["energy"] = {
+                "hydraulic_from_supply_j": tr.energy_drawn,  # the LS supply's delivered energy
+                "by_actuator_j": tr.energy_by_actuator,
+                "cylinder_work_j": tr.cylinder_work,
+            }
         out["hal"] = self.hal.counters()
         plant = getattr(self.hal, "plant", None)  # a sim HAL says which plant it ran
         if isinstance(plant, dict):
