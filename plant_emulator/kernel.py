@@ -45,6 +45,7 @@ except ImportError:  # pragma: no cover - the same code runs as plain Python
         return lambda f: f
 
 
+from plant_emulator.eha_kernel import X_STRIDE, eha_drive, eha_flows, eha_pressures
 from plant_emulator.layout import (
     C_CBVA,
     C_CBVB,
@@ -86,11 +87,15 @@ from plant_emulator.layout import (
     K_X_MAX,
     K_X_MIN,
     N_CYL,
+    O_ACT_POWER,
     O_CYL_FORCE,
+    O_CYL_POWER,
     O_CYL_V,
+    O_EL_POWER,
     O_FLOW,
     O_PAYLOAD,
     O_POWER,
+    O_SHAFT_POWER,
     O_SUPPLY_P,
     O_TENSION,
     O_TIP,
@@ -104,6 +109,7 @@ from plant_emulator.layout import (
     P_DP_CBV,
     P_DP_CBV_RATED,
     P_DP_LAM,
+    P_EHA,
     P_FLEX_PIVOT,
     P_FRICTION_ON,
     P_GRAVITY,
@@ -120,7 +126,10 @@ from plant_emulator.layout import (
     P_L4,
     P_L5,
     P_L6,
+    P_LS_FRIC,
+    P_LS_LEAK,
     P_LS_MARGIN,
+    P_LS_OMEGA,
     P_M_CONST,
     P_M_KNUCKLE,
     P_M_MAIN,
@@ -148,19 +157,24 @@ from plant_emulator.layout import (
     P_ZK_KNUCKLE,
     P_ZM_MAIN,
     PCYL_STRIDE,
+    PEHA_STRIDE,
     S_ALPHA,
     S_BETA,
     S_CYL,
     S_DALPHA,
     S_DBETA,
     S_DLW,
+    S_E_ACT,
     S_E_FRICTION,
+    S_E_SHAFT,
+    S_E_STANDBY,
     S_E_SUPPLY,
     S_LW,
     S_PS,
     S_Q,
     S_TIME,
     S_V,
+    S_W_CYL,
     U_FORCE,
     U_SLOW,
     U_STUCK,
@@ -185,7 +199,9 @@ W_PC_TARGET = 40  # 4: the pressure each compensator is driving towards
 W_LAG_PUMP = 44  # per-tick factor 1 - exp(-h / tau_pump) (1 = no lag)
 W_LAG_COMP = 45  # per-tick factor 1 - exp(-h / tau_comp)
 W_CURVATURE = 46  # d2theta/dx2 of the main and knuckle linkages (see curvatures())
-N_WORK = 48
+W_QFED = 48  # 4: the flow the pump fed each valve section
+W_EHA = 52  # 4 x X_STRIDE: the EHAs' line and accumulator flows (plant_emulator.eha_kernel)
+N_WORK = W_EHA + 4 * X_STRIDE
 BREAKAWAY_SHARE = 0.9  # elasto-plastic friction: below 0.9 Fc the bristles are purely elastic
 
 _FD = 1e-6  # step of the central difference for d2theta/dx2
@@ -802,6 +818,8 @@ def chamber_flows(y, P, U, wk, out):
     p_load_max = 0.0
     active = 0
     for c in range(N_CYL):
+        if P[P_EHA + c * PEHA_STRIDE] > 0.5:  # an EHA: no valve section on the supply
+            continue
         base = P_CYL + c * PCYL_STRIDE
         sb = S_CYL + c * CYL_STRIDE
         op, direction = _opening(y[sb + C_SPOOL], P, base)
@@ -831,11 +849,17 @@ def chamber_flows(y, P, U, wk, out):
     for c in range(N_CYL):
         base = P_CYL + c * PCYL_STRIDE
         sb = S_CYL + c * CYL_STRIDE
+        wk[W_PC_TARGET + c] = ps
+        wk[W_QFED + c] = 0.0
+        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
+            eha_flows(y, P, wk, c, W_FLOWS, W_EHA)
+            sides = 0
+        else:
+            sides = 2
         op, direction = _opening(y[sb + C_SPOOL], P, base)
         qmax = P[base + K_QMAX]
         mode = P[base + K_CBV_MODE]
-        wk[W_PC_TARGET + c] = ps
-        for side in range(2):
+        for side in range(sides):
             p = y[sb + (C_PA if side == 0 else C_PB)]
             fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
             drained = (direction > 0 and side == 1) or (direction < 0 and side == 0)
@@ -851,6 +875,7 @@ def chamber_flows(y, P, U, wk, out):
                 q = flow * frac
                 dq = -flow * dfrac
                 pump_flow += q
+                wk[W_QFED + c] += q
             elif drained:  # chamber -> CBV poppet (piloted) -> spool meter-out -> tank
                 k1 = P[base + (K_MO_A if side == 0 else K_MO_B)] * op
                 has_cbv = (side == 0 and mode > 0.5) or (side == 1 and mode > 1.5)
@@ -937,10 +962,41 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         ta, tb = cbv_targets(y, P, c)
         y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV + c]
         y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV + c]
+    # the EHAs' drives, motors, pumps and valves (plant_emulator.eha_kernel)
+    el_power = 0.0
+    for c in range(N_CYL):
+        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
+            pe = eha_drive(y, P, U, c, h)
+            out[O_ACT_POWER + c] = pe
+            el_power += pe
+    out[O_EL_POWER] = el_power
     # 3. chamber pressures, linearly implicit in the orifice flows, with the new velocities
     power = chamber_flows(y, P, U, wk, out)
+    # the load-sensing pump's shaft power (its leakage and friction, Paper D sec. 7), shared
+    # out among the valve sections by the flow each drew; standby when none drew any
+    shaft = 0.0
+    if U[U_SUPPLY_OK] > 0.5:
+        ps = out[O_SUPPLY_P]
+        w_ls = P[P_LS_OMEGA]
+        shaft = power + P[P_LS_LEAK] * ps * ps + P[P_LS_FRIC] * w_ls * w_ls
+    out[O_SHAFT_POWER] = shaft
+    y[S_E_SHAFT] += h * shaft
+    q_all = out[O_FLOW]
+    if q_all <= 0.0:
+        y[S_E_STANDBY] += h * shaft
     hb = h * P[P_BETA]
     p_min = P[P_P_MIN]
+    for c in range(N_CYL):
+        sb = S_CYL + c * CYL_STRIDE
+        base = P_CYL + c * PCYL_STRIDE
+        _, v_c = _piston(y, P, c)
+        p_cyl = (y[sb + C_PA] * P[base + K_AREA_A] - y[sb + C_PB] * P[base + K_AREA_B]) * v_c
+        out[O_CYL_POWER + c] = p_cyl
+        y[S_W_CYL + c] += h * p_cyl
+        if P[P_EHA + c * PEHA_STRIDE] < 0.5:
+            pc = shaft * wk[W_QFED + c] / q_all if q_all > 0.0 else 0.0
+            out[O_ACT_POWER + c] = pc
+        y[S_E_ACT + c] += h * out[O_ACT_POWER + c]
     for c in range(N_CYL):
         va, vb, rate_a, rate_b = _volumes(y, P, c)
         ia = S_CYL + c * CYL_STRIDE + C_PA
@@ -954,6 +1010,8 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         y[ib] = pb if pb > p_min else p_min
         sc = S_CYL + c * CYL_STRIDE + C_PC
         y[sc] += (wk[W_PC_TARGET + c] - y[sc]) * wk[W_LAG_COMP]
+        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
+            eha_pressures(y, P, wk, c, h, W_EHA)
     y[S_PS] += (wk[W_PS_TARGET] - y[S_PS]) * wk[W_LAG_PUMP]
     y[S_E_SUPPLY] += h * power
     y[S_TIME] += h

@@ -36,7 +36,35 @@ S_E_SUPPLY = S_CYL + N_CYL * CYL_STRIDE  # J drawn from the supply
 S_E_FRICTION = S_E_SUPPLY + 1  # J dissipated by cylinder friction
 S_TIME = S_E_SUPPLY + 2
 S_PS = S_E_SUPPLY + 3  # supply pressure (used when the pump has a lag)
-N_STATE = S_E_SUPPLY + 4
+# energy accounts (J since reset; they feed nothing back into the physics)
+S_E_SHAFT = S_E_SUPPLY + 4  # shaft energy into the load-sensing pump (hydraulic + its losses)
+S_E_STANDBY = S_E_SUPPLY + 5  # of it, the shaft energy while no valve drew flow
+S_E_ACT = S_E_SUPPLY + 6  # 4: energy consumed per actuator (LS: its share of the pump shaft
+# energy by flow; EHA: electrical energy into its drive, regeneration counted back)
+S_W_CYL = S_E_SUPPLY + 10  # 4: hydraulic work into each cylinder, sum (pa Aa - pb Ab) v dt
+# electro-hydrostatic actuators (Paper D): one block per cylinder, used where P[H_ON] = 1
+S_EHA = S_E_SUPPLY + 14
+EHA_STRIDE = 20
+E_W = 0  # motor (and pump) speed, rad/s; > 0 pumps from line 2 into line 1
+E_P1 = 1  # pressure of line 1 (pump port to poppet valve A, piston side), Pa gauge
+E_P2 = 2  # line 2 (to poppet valve B, rod side)
+E_PACC = 3  # accumulator pressure, Pa gauge
+E_PVA = 4  # poppet valve A opening 0..1 (load holding)
+E_PVB = 5  # poppet valve B opening
+E_POCV1 = 6  # pilot-operated check valve accumulator <-> line 1 (piloted by line 2), 0..1
+E_POCV2 = 7  # accumulator <-> line 2 (piloted by line 1)
+E_TM = 8  # motor torque of the last sub-step (N m)
+E_UDC = 9  # DC-link voltage (V)
+E_E_EL = 10  # electrical energy from the DC link into the drive (J; negative: regenerated)
+E_E_DRIVE_LOSS = 11  # copper, inverter and motor friction losses (J)
+E_E_PUMP_LOSS = 12  # pump leakage and viscous friction losses (J)
+E_E_VALVE_LOSS = 13  # throttling in poppets, POCVs, check and relief valves (J)
+E_T_SAT = 14  # time the torque demand has been beyond the limit, s (over-torque)
+E_FAULT = 15  # drive fault code latched in the plant (0 none; see plant_emulator.eha)
+E_E_BRAKE = 16  # energy the DC link's brake chopper burnt (regeneration it could not take)
+E_E_REGEN = 17  # electrical energy returned to the DC link (J, >= 0; part of E_E_EL)
+N_EHA = 4  # any cylinder may be an EHA (slot c = cylinder c)
+N_STATE = S_EHA + N_EHA * EHA_STRIDE
 
 # which generalised coordinate each cylinder drives (slew drives theta_s through the pinion)
 CYL_COORD = (0, 1, 2, 4)
@@ -48,7 +76,12 @@ U_FORCE = 5  # external force on the payload, world x, y, z (N)
 U_STUCK = 8  # 4 flags: spool stuck where it is
 U_SLOW = 12  # 4 factors multiplying the spool time constant (1 = healthy)
 U_SUPPLY_OK = 16  # 1 = supply available, 0 = supply lost
-N_INPUT = 17
+# EHA cylinders: the U_VALVE slot is the drive's speed set-point as a share of its maximum
+U_LH = 17  # 4 load-holding commands: 1 = open both poppet valves (Paper D Eq. 10)
+U_DRIVE_EN = 21  # 4 drive enables (CiA 402 "operation enabled")
+U_LH_FAIL = 25  # 4 poppet faults: 0 healthy, 1 fails to open (stuck shut), 2 fails to close
+U_REGEN_OK = 29  # 1 = the DC link's supply takes regenerated power back, 0 = it cannot
+N_INPUT = 30
 
 # ---- parameters ------------------------------------------------------------------------------
 # global parameters (geometry, hydraulics, bodies, payload), then one block per cylinder
@@ -151,7 +184,46 @@ K_LEAK = 26  # cross-piston leakage (m^3/s per Pa)
 K_MO_A = 27  # meter-out coefficient draining side a (m^3/s per sqrt(Pa), at full opening)
 K_MO_B = 28  # the same, side b
 PCYL_STRIDE = 29
-N_PARAM = P_CYL + N_CYL * PCYL_STRIDE
+# the load-sensing pump's losses (Paper D sec. 7), for its shaft energy; after the cylinders
+P_LS_OMEGA = P_CYL + N_CYL * PCYL_STRIDE  # shaft speed (rad/s), constant (induction motor)
+P_LS_LEAK = P_LS_OMEGA + 1  # laminar leakage (m^3/s per Pa)
+P_LS_FRIC = P_LS_OMEGA + 2  # viscous friction (N m s/rad)
+P_EHA = P_LS_OMEGA + 3  # one EHA block per cylinder, offset P_EHA + c * PEHA_STRIDE
+H_ON = 0  # 1: this cylinder is driven by an EHA (its valve section is unused)
+H_DISP = 1  # pump displacement per radian (m^3/rad)
+H_PUMP_LEAK = 2  # pump laminar leakage port to port (m^3/s per Pa)
+H_PUMP_FRIC = 3  # pump viscous friction (N m s/rad)
+H_J = 4  # motor + pump inertia (kg m^2)
+H_TAU_W = 5  # closed speed loop time constant (s)
+H_W_MAX = 6  # speed limit (rad/s)
+H_T_MAX = 7  # peak torque (N m)
+H_P_MAX = 8  # power limit of the torque curve above its corner speed (W)
+H_KT = 9  # torque constant (N m/A)
+H_R = 10  # resistance of the copper-loss term I^2 R (ohm)
+H_T_FRIC = 11  # motor friction torque (N m)
+H_ETA_INV = 12  # inverter efficiency
+H_V_LINE = 13  # volume of each line between pump and poppet valve (m^3)
+H_ACC_V0 = 14  # accumulator gas volume at precharge (m^3)
+H_ACC_P0 = 15  # accumulator precharge, absolute (Pa)
+H_ACC_N = 16  # polytropic exponent of the gas
+H_K_PV = 17  # poppet valve, fully open (m^3/s per sqrt(Pa))
+H_TAU_PV = 18  # poppet valve response (s)
+H_K_POCV = 19  # pilot-operated check valve, fully open (m^3/s per sqrt(Pa))
+H_POCV_CRACK = 20  # pilot minus line pressure at which a POCV starts to open (Pa)
+H_POCV_DP = 21  # further pilot pressure to open it fully (Pa)
+H_TAU_POCV = 22  # POCV pilot piston response (s)
+H_K_CV = 23  # check valve (accumulator -> line), open (m^3/s per sqrt(Pa))
+H_CV_CRACK = 24  # its cracking pressure (Pa)
+H_P_RELIEF = 25  # relief valves (each chamber and each line to the accumulator), Pa
+H_K_RELIEF = 26  # relief flow per Pa above the setting (m^3/s per Pa)
+H_UDC_NOM = 27  # DC-link voltage (V)
+H_C_DC = 28  # DC-link capacitance (F)
+H_UDC_MAX = 29  # overvoltage trip (V)
+H_UDC_CHOPPER = 30  # brake chopper threshold (V); 0 = no chopper
+H_T_SAT_MAX = 31  # torque demand beyond the limit this long is an over-torque fault (s)
+H_T_BRAKE = 32  # holding brake torque of the motor, engaged while the drive is disabled
+PEHA_STRIDE = 33
+N_PARAM = P_EHA + N_CYL * PEHA_STRIDE
 GLOBAL_PARAMS = (
     "l1",
     "l2",
@@ -267,4 +339,8 @@ O_FLOW = 11  # pump flow (m^3/s)
 O_TENSION = 12  # wire tension (N)
 O_CYL_FORCE = 13  # 4 cylinder forces (N)
 O_CYL_V = 17  # 4 piston velocities (m/s)
-N_OUT = 21
+O_SHAFT_POWER = 21  # shaft power into the load-sensing pump (W)
+O_EL_POWER = 22  # electrical power into the EHA drives, all together (W; < 0 regenerating)
+O_ACT_POWER = 23  # 4: power consumed per actuator (W), as S_E_ACT
+O_CYL_POWER = 27  # 4: hydraulic power into each cylinder (W)
+N_OUT = 31

@@ -16,6 +16,7 @@ import numpy as np
 
 from contracts.emulator import CHANNELS
 from contracts.signals import ACTUATORS, check_pose
+from plant_emulator import eha as E
 from plant_emulator import kernel as K
 from plant_emulator import layout as L
 from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
@@ -95,6 +96,80 @@ class GroundTruth:
     def energy_drawn(self) -> float:
         """Energy drawn from the supply since reset (J)."""
         return float(self._y[L.S_E_SUPPLY])
+
+    # ---- energy on the same terms for both systems (Paper D sec. 7-8) ----
+    def _is_eha(self, c: int) -> bool:
+        return self._P[L.P_EHA + c * L.PEHA_STRIDE + L.H_ON] > 0.5
+
+    @property
+    def energy_consumed(self) -> float:
+        """Energy the actuation consumed since reset (J): the load-sensing pump's shaft energy
+        (its delivered hydraulic energy over its efficiency: the energy_drawn plus its
+        leakage and friction losses) plus the electrical energy into the EHA drives, with the
+        regenerated energy counted back."""
+        y = self._y
+        total = float(y[L.S_E_SHAFT])
+        for c in range(L.N_CYL):
+            if self._is_eha(c):
+                total += float(y[L.S_EHA + c * L.EHA_STRIDE + L.E_E_EL])
+        return total
+
+    @cached_property
+    def energy_by_actuator(self) -> dict[str, float]:
+        """energy_consumed split (J): per actuator (a valve section: its share of the pump
+        shaft energy by the flow it drew; an EHA: its drive's electrical energy) and
+        ``ls_standby``, the pump's shaft energy while no section drew flow."""
+        y = self._y
+        out = {a: float(y[L.S_E_ACT + c]) for c, a in enumerate(ACTUATORS)}
+        out["ls_standby"] = float(y[L.S_E_STANDBY])
+        return out
+
+    @cached_property
+    def cylinder_work(self) -> dict[str, float]:
+        """Hydraulic energy delivered into each cylinder since reset (J): the integral of
+        (pa Aa - pb Ab) v, negative where the load drove the cylinder."""
+        return {a: float(self._y[L.S_W_CYL + c]) for c, a in enumerate(ACTUATORS)}
+
+    @property
+    def consumed_power(self) -> float:
+        """Power the actuation consumes now (W): pump shaft plus EHA electrical."""
+        return float(self._out[L.O_SHAFT_POWER] + self._out[L.O_EL_POWER])
+
+    @property
+    def cylinder_power(self) -> float:
+        """Hydraulic power into all cylinders now (W)."""
+        return float(np.sum(self._out[L.O_CYL_POWER : L.O_CYL_POWER + L.N_CYL]))
+
+    @cached_property
+    def eha(self) -> dict[str, dict[str, float]]:
+        """Per EHA cylinder: speed (rad/s), torque, line and accumulator pressures, poppet
+        openings, DC-link voltage, fault code and its energy accounts (J)."""
+        out = {}
+        for c, a in enumerate(ACTUATORS):
+            if not self._is_eha(c):
+                continue
+            s = L.S_EHA + c * L.EHA_STRIDE
+            y = self._y
+            out[a] = {
+                "speed": float(y[s + L.E_W]),
+                "torque": float(y[s + L.E_TM]),
+                "p1": float(y[s + L.E_P1]),
+                "p2": float(y[s + L.E_P2]),
+                "p_acc": float(y[s + L.E_PACC]),
+                "poppet_a": float(y[s + L.E_PVA]),
+                "poppet_b": float(y[s + L.E_PVB]),
+                "pocv_1": float(y[s + L.E_POCV1]),
+                "pocv_2": float(y[s + L.E_POCV2]),
+                "dc_link_v": float(y[s + L.E_UDC]),
+                "fault": float(y[s + L.E_FAULT]),
+                "electrical_j": float(y[s + L.E_E_EL]),
+                "regenerated_j": float(y[s + L.E_E_REGEN]),
+                "drive_loss_j": float(y[s + L.E_E_DRIVE_LOSS]),
+                "pump_loss_j": float(y[s + L.E_E_PUMP_LOSS]),
+                "valve_loss_j": float(y[s + L.E_E_VALVE_LOSS]),
+                "brake_chopper_j": float(y[s + L.E_E_BRAKE]),
+            }
+        return out
 
 
 def _raw_index() -> np.ndarray:
@@ -181,6 +256,8 @@ class CraneEmulator:
         self.U = np.zeros(L.N_INPUT)
         self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
         self.U[L.U_SUPPLY_OK] = 1.0
+        self.drives = E.Drives(p.eha)  # the EHAs' servo drives (none on a valve plant)
+        self.U[L.U_REGEN_OK] = 1.0
         self.work = _Work()
         self._args = self.work.args()
         self._payload_range = payload_range
@@ -351,6 +428,8 @@ class CraneEmulator:
         self.U[:] = 0.0
         self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
         self.U[L.U_SUPPLY_OK] = 1.0
+        self.drives.reset(self.U)  # drives disabled, poppets shut, the DC link's mode
+        E.initial_state(y, self.params.eha)
         self._gust_ticks = 0
         # static equilibrium: flex angle first, then the holding pressures of each cylinder
         for _ in range(30):
@@ -411,10 +490,50 @@ class CraneEmulator:
     def supply_loss(self, lost: bool = True) -> None:
         self.U[L.U_SUPPLY_OK] = 0.0 if lost else 1.0
 
+    # ---- the EHAs' drives (Paper D); an actuator that is no EHA is refused ----
+    def _eha(self, actuator: str) -> str:
+        if not self.drives.is_eha(actuator):
+            names = ", ".join(self.drives.names) or "none on this plant"
+            raise ValueError(f"{actuator!r} is not on an EHA (EHAs: {names})")
+        return actuator
+
+    def drive_command(
+        self, actuator: str, enable: bool, load_holding: bool, fault_reset: bool = False
+    ) -> None:
+        """The drive's control word: enable operation, open the load-holding poppets, fault
+        reset; its speed set-point is the actuator's slot of ``step``'s commands (-1..1 of
+        its maximum speed). Held until changed."""
+        self.drives.command(self.y, self.U, self._eha(actuator), enable, load_holding, fault_reset)
+
+    def drive_status(self, actuator: str) -> dict:
+        """What the drive reports (plant_emulator.eha.Drives.status)."""
+        return self.drives.status(self.y, self.U, self._eha(actuator))
+
+    def drive_fault(self, actuator: str) -> None:
+        """Inject a drive fault (as a drive reports one of its own: an encoder, a phase)."""
+        self.drives.fault(self.y, self._eha(actuator), E.DRIVE_FAULT)
+
+    def load_holding_fault(self, actuator: str, mode: str | None) -> None:
+        """A load-holding poppet that fails to ``open`` (stuck shut) or to ``close`` (stuck
+        open); None: healthy again."""
+        code = {None: 0.0, "open": 1.0, "close": 2.0}
+        if mode not in code:
+            raise ValueError(f"load-holding fault must be open, close or None, got {mode!r}")
+        self.U[L.U_LH_FAIL + ACTUATORS.index(self._eha(actuator))] = code[mode]
+
+    def regeneration_blocked(self, blocked: bool = True) -> None:
+        """The DC link's supply stops taking regenerated power back (an active front end
+        that trips, a full battery): regeneration charges the DC link's capacitors."""
+        if self.params.eha is None:
+            raise ValueError("this plant has no EHA")
+        self.U[L.U_REGEN_OK] = 0.0 if blocked else (1.0 if self.params.eha.regenerative else 0.0)
+
     # ---- the tick ----
     def step(self, commands: Sequence[float]) -> tuple[SensorSample, GroundTruth]:
         """Hold ``commands`` (slew, main, knuckle, telescope[, winch]; -1..1) for one tick."""
         U = self.U
+        if self.drives.names:
+            self.drives.before_tick(self.y, U, commands)
         for i in range(len(commands)):
             v = float(commands[i])
             if v != v:  # NaN: treat as neutral, never as a number
@@ -431,6 +550,8 @@ class CraneEmulator:
         else:
             U[L.U_FORCE : L.U_FORCE + 3] = 0.0
         K.advance(self.y, self.P, U, self.n_sub, self.h, *self._args)
+        if self.drives.names:
+            self.drives.after_tick(self.y, U, self.params.tick_s)
         self.tick += 1
         if self.tick % FLEX_SIZING_TICKS == 0:
             self.size_flex_damper()

@@ -15,6 +15,7 @@ import numpy as np
 
 from config import CONFIG_DIR, ConfigError, CraneConfig, Section, crane_of, is_file, load_yaml, show
 from plant_emulator import layout as L
+from plant_emulator.eha import EhaSpec, fill, parse_eha
 
 PLANT_DIR = CONFIG_DIR / "emulator"
 DEFAULT_EMULATOR = PLANT_DIR / "nominal.yaml"
@@ -23,8 +24,10 @@ MAX_BASE_DEPTH = 4  # a plant file may name a base plant, which may name its own
 
 
 def plant_names() -> list[str]:
-    """The plants shipped in config/emulator/, by name (the file name without .yaml)."""
-    return sorted(p.stem for p in PLANT_DIR.glob("*.yaml"))
+    """The plants shipped in config/emulator/, by name (the file name without .yaml): the
+    valve-controlled ones, then those with electro-hydrostatic actuators (``eha`` in their
+    names), each group sorted."""
+    return sorted((p.stem for p in PLANT_DIR.glob("*.yaml")), key=lambda n: ("eha" in n, n))
 
 
 def resolve_plant(name_or_file: str | Path) -> Path:
@@ -129,6 +132,10 @@ class EmulatorParams:
     dead_time_ticks: int = 0  # valve electronics dead time, whole controller ticks
     oil_temperature: float = 40.0  # deg C
     viscosity_ratio: float = 1.0  # nu(T) / nu(reference temperature)
+    # the load-sensing pump's losses for its shaft energy: speed (rad/s), leakage (m^3/s/Pa),
+    # viscous friction (N m s/rad)
+    ls_pump: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    eha: EhaSpec | None = None  # the cylinders on electro-hydrostatic actuators (Paper D)
 
     def cylinder(self, name: str) -> CylinderSpec:
         return self.cylinders[L.CYLINDERS.index(name)]
@@ -146,6 +153,10 @@ class EmulatorParams:
                 p[base + j] = getattr(cyl, _CYL_ATTR[name])
             p[base + L.K_HYST] = self.values["hysteresis"]
             p[base + L.K_RAMP] = self.values["ramp_rate"]
+        p[L.P_LS_OMEGA], p[L.P_LS_LEAK], p[L.P_LS_FRIC] = self.ls_pump
+        fill(p, self.eha)
+        # the EHAs' blocks hold parameters only for the cylinders they name; the others stay
+        # 0 (H_ON = 0: valve-controlled), but need finite divisors nowhere (never read)
         return p
 
 
@@ -208,6 +219,7 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
             "end_stops",
             "sensors",
             "friction",
+            "eha",
         )
     )
     crane = crane_of(root, Path(path))
@@ -266,6 +278,14 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
     v["p_relief"] = _pos(sup, "relief_pressure")
     v["q_pump"] = _pos(sup, "max_flow_lpm") * LPM
     v["tau_pump"] = sup.number("pump_time_constant", 0.0, lo=0.0, hi=1.0)
+    # the pump's losses, which only its shaft energy sees (Paper D sec. 7: an A4VSO 71 cm^3
+    # on a 1483 rpm induction motor, leakage 0.02 l/min/bar, viscous friction 0.14 N m s/rad:
+    # eta_v 0.94, eta_hm 0.93 at nominal conditions); the defaults are those values
+    ls_pump = (
+        sup.number("pump_speed_rpm", 1483.0, lo=0.0) * 2.0 * math.pi / 60.0,
+        sup.number("pump_leakage_lpm_per_bar", 0.02, lo=0.0) * LPM / 1e5,
+        sup.number("pump_friction_nms", 0.14, lo=0.0),
+    )
     val.reject_unknown(
         (
             "spool_time_constant",
@@ -428,6 +448,8 @@ def params_from_mapping(data: dict, origin: str, path: Path) -> EmulatorParams:
         dead_time_ticks=_whole_ticks(val, "dead_time_s", dead_time, tick),
         oil_temperature=temperature,
         viscosity_ratio=visc,
+        ls_pump=ls_pump,
+        eha=parse_eha(root, L.CYLINDERS),
     )
 
 

@@ -1,0 +1,362 @@
+"""The electro-hydrostatic actuator of Paper D in the emulator's kernel: one per cylinder.
+
+Circuit (Paper D Fig. 1 and 8, sec. 3.4 Fig. 3.24): a PMSM servo drive turns a
+four-quadrant fixed-displacement pump between line 1 (to the piston side a) and line 2 (to
+the rod side b); an electrically actuated 2/2 poppet valve in each line holds the load when
+closed (Eq. 10 opens them); pilot-operated check valves (POCV) connect the low-pressure line
+to the accumulator, each piloted open by the other line, and a check valve lets the
+accumulator feed a line that falls below it: together they take up the difference of the
+areas; relief valves protect each chamber and each line (to the accumulator). When the load
+drives the pump (quadrants 2 and 4) the motor brakes it and the drive regenerates into its DC
+link.
+
+- Servo drive (ch. 2.2, Paper D sec. 4.1, Eq. 3-5): field-oriented control with i_d = 0, so
+  the torque is k_T i_q; the closed speed loop is taken as the seed linearises it (sec. 5.1,
+  Fig. 14): the speed follows its reference with the motor's time constant L_L / R_L
+  (9.7 ms), within the torque curve (peak torque, then constant power) and the speed limit.
+  Losses: copper I^2 R (Eq. 19), the motor's friction torque, an inverter efficiency.
+- Pump (Paper D sec. 4.2): flow D w less laminar leakage port to port; torque D dp plus
+  viscous friction (the seed's loss model, eta_v 0.94, eta_hm 0.93 at nominal conditions).
+- Accumulator: polytropic gas p V^n = const; lines: oil compressibility over their volume.
+- DC link: a supply that takes regenerated power back (grid-tied active front end or a
+  battery, as the seed counts regenerated energy back), or - with U[U_REGEN_OK] = 0 - a
+  capacitor behind a diode rectifier, which regeneration charges until the brake chopper or
+  the overvoltage trip (fault 3).
+- With the drive disabled (or faulted) the motor's holding brake holds the pump and the
+  poppets close: the poppets are supplied through the drive's brake output, so a drive fault
+  closes them in the same sub-step (assumption: how a servo drive switches a holding brake).
+
+Numerics as the kernel's: exact or backward-Euler lags for the valves, the line and
+accumulator pressures linearly implicit in their own flows.
+"""
+
+from __future__ import annotations
+
+import math
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - the same code runs as plain Python
+
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+from plant_emulator.layout import (
+    C_PA,
+    C_PB,
+    CYL_STRIDE,
+    E_E_BRAKE,
+    E_E_DRIVE_LOSS,
+    E_E_EL,
+    E_E_PUMP_LOSS,
+    E_E_REGEN,
+    E_E_VALVE_LOSS,
+    E_FAULT,
+    E_P1,
+    E_P2,
+    E_PACC,
+    E_POCV1,
+    E_POCV2,
+    E_PVA,
+    E_PVB,
+    E_T_SAT,
+    E_TM,
+    E_UDC,
+    E_W,
+    EHA_STRIDE,
+    H_ACC_N,
+    H_ACC_P0,
+    H_ACC_V0,
+    H_C_DC,
+    H_CV_CRACK,
+    H_DISP,
+    H_ETA_INV,
+    H_J,
+    H_K_CV,
+    H_K_POCV,
+    H_K_PV,
+    H_K_RELIEF,
+    H_KT,
+    H_P_MAX,
+    H_P_RELIEF,
+    H_POCV_CRACK,
+    H_POCV_DP,
+    H_PUMP_FRIC,
+    H_PUMP_LEAK,
+    H_R,
+    H_T_BRAKE,
+    H_T_FRIC,
+    H_T_MAX,
+    H_T_SAT_MAX,
+    H_TAU_POCV,
+    H_TAU_PV,
+    H_TAU_W,
+    H_UDC_CHOPPER,
+    H_UDC_MAX,
+    H_UDC_NOM,
+    H_V_LINE,
+    H_W_MAX,
+    P_BETA,
+    P_DP_LAM,
+    P_EHA,
+    P_P_MIN,
+    PEHA_STRIDE,
+    S_CYL,
+    S_EHA,
+    U_DRIVE_EN,
+    U_LH,
+    U_LH_FAIL,
+    U_REGEN_OK,
+    U_VALVE,
+)
+
+P_ATM = 1.0e5  # Pa: gauge to absolute for the accumulator's gas
+W_FRICTION_SMOOTH = 1.0  # rad/s: the motor's friction torque is smoothed over this speed
+# fault codes the kernel latches (the drive model in plant_emulator.eha adds its own)
+FAULT_OVER_TORQUE = 2
+FAULT_OVERVOLTAGE = 3
+# work slots per EHA (offset W_EHA + 8 c in the kernel's work array)
+X_Q1, X_DQ1, X_Q2, X_DQ2, X_QACC, X_DQACC, X_VALVE_LOSS = 0, 1, 2, 3, 4, 5, 6
+X_STRIDE = 8
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _orifice(dp, k, dp_lam):
+    """Turbulent orifice k sqrt(dp), laminar below dp_lam; returns Q and dQ/ddp (>= 0)."""
+    if dp >= dp_lam:
+        s = math.sqrt(dp)
+        return k * s, 0.5 * k / s
+    if dp <= -dp_lam:
+        s = math.sqrt(-dp)
+        return -k * s, 0.5 * k / s
+    kl = k / math.sqrt(dp_lam)
+    return kl * dp, kl
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def torque_limit(w, P, e):
+    """The motor's torque curve: peak torque up to the corner speed, constant power above."""
+    aw = abs(w)
+    t = P[e + H_T_MAX]
+    if aw * t > P[e + H_P_MAX]:
+        t = P[e + H_P_MAX] / aw
+    return t
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def eha_drive(y, P, U, c, h):
+    """One sub-step of the drive, motor, pump shaft and valve positions of cylinder c's EHA,
+    at the line pressures of the step's start; books the drive's and pump's energies."""
+    e = P_EHA + c * PEHA_STRIDE
+    s = S_EHA + c * EHA_STRIDE
+    w = y[s + E_W]
+    dp = y[s + E_P1] - y[s + E_P2]
+    disp = P[e + H_DISP]
+    jm = P[e + H_J]
+    ok = U[U_DRIVE_EN + c] > 0.5 and y[s + E_FAULT] == 0.0
+    t_fric = P[e + H_T_FRIC] * math.tanh(w / W_FRICTION_SMOOTH)
+    t_pump = disp * dp + P[e + H_PUMP_FRIC] * w  # what the pump's shaft needs
+    t_m = 0.0
+    if ok:
+        w_max = P[e + H_W_MAX]
+        w_ref = min(max(U[U_VALVE + c], -1.0), 1.0) * w_max
+        # the closed speed loop: the speed follows its reference with time constant tau_w
+        w_des = w + (w_ref - w) * h / (P[e + H_TAU_W] + h)
+        t_need = jm * (w_des - w) / h + t_pump + t_fric
+        t_lim = torque_limit(w, P, e)
+        if t_need > t_lim or t_need < -t_lim:
+            t_m = t_lim if t_need > 0.0 else -t_lim
+            y[s + E_T_SAT] += h
+            if y[s + E_T_SAT] > P[e + H_T_SAT_MAX]:
+                y[s + E_FAULT] = FAULT_OVER_TORQUE
+        else:
+            t_m = t_need
+            y[s + E_T_SAT] = 0.0
+        w_new = w + h * (t_m - t_pump - t_fric) / jm
+    else:
+        # disabled: no torque, the holding brake holds the shaft up to its torque
+        free = w - h * (t_pump + t_fric) / jm
+        grip = h * P[e + H_T_BRAKE] / jm
+        w_new = 0.0
+        if abs(free) > grip:
+            w_new = free - grip if free > 0.0 else free + grip
+    if w_new > 1.2 * P[e + H_W_MAX]:  # the pump's own speed (a load driving it) is bounded
+        w_new = 1.2 * P[e + H_W_MAX]
+    elif w_new < -1.2 * P[e + H_W_MAX]:
+        w_new = -1.2 * P[e + H_W_MAX]
+    y[s + E_W] = w_new
+    y[s + E_TM] = t_m
+    # electrical side: copper (Eq. 19), inverter; the DC link
+    i_q = t_m / P[e + H_KT]
+    p_cu = i_q * i_q * P[e + H_R]
+    p_motor = t_m * w_new + p_cu
+    p_inv = (1.0 / P[e + H_ETA_INV] - 1.0) * abs(p_motor)
+    p_el = p_motor + p_inv
+    supplied = p_el
+    if U[U_REGEN_OK] < 0.5:
+        # a capacitor behind a diode rectifier: regeneration charges it, the rectifier only
+        # supplies once it is back at the nominal voltage
+        c_dc = P[e + H_C_DC]
+        u_nom = P[e + H_UDC_NOM]
+        energy = 0.5 * c_dc * y[s + E_UDC] * y[s + E_UDC] - p_el * h
+        e_nom = 0.5 * c_dc * u_nom * u_nom
+        supplied = 0.0
+        if energy < e_nom:
+            supplied = (e_nom - energy) / h
+            energy = e_nom
+        u_ch = P[e + H_UDC_CHOPPER]
+        if u_ch > 0.0:
+            e_ch = 0.5 * c_dc * u_ch * u_ch
+            if energy > e_ch:
+                y[s + E_E_BRAKE] += energy - e_ch
+                energy = e_ch
+        y[s + E_UDC] = math.sqrt(2.0 * energy / c_dc)
+        if y[s + E_UDC] > P[e + H_UDC_MAX]:
+            y[s + E_FAULT] = FAULT_OVERVOLTAGE
+    else:
+        y[s + E_UDC] = P[e + H_UDC_NOM]
+    y[s + E_E_EL] += h * supplied
+    if supplied < 0.0:
+        y[s + E_E_REGEN] -= h * supplied
+    y[s + E_E_DRIVE_LOSS] += h * (p_cu + p_inv + t_fric * w_new)
+    y[s + E_E_PUMP_LOSS] += h * (P[e + H_PUMP_LEAK] * dp * dp + P[e + H_PUMP_FRIC] * w_new * w_new)
+    # poppet valves: open while commanded and the drive is operational (their supply is the
+    # drive's brake output); a failed poppet stays where its fault holds it
+    ok = U[U_DRIVE_EN + c] > 0.5 and y[s + E_FAULT] == 0.0
+    target = 1.0 if (ok and U[U_LH + c] > 0.5) else 0.0
+    fail = U[U_LH_FAIL + c]
+    if fail > 1.5:
+        target = 1.0
+    elif fail > 0.5:
+        target = 0.0
+    k = h / (P[e + H_TAU_PV] + h)
+    y[s + E_PVA] += (target - y[s + E_PVA]) * k
+    y[s + E_PVB] += (target - y[s + E_PVB]) * k
+    # POCVs: each piloted open by the other line's pressure
+    k = h / (P[e + H_TAU_POCV] + h)
+    d1 = y[s + E_P2] - y[s + E_P1] - P[e + H_POCV_CRACK]
+    t1 = min(max(d1 / P[e + H_POCV_DP], 0.0), 1.0)
+    t2 = min(max((-d1 - 2.0 * P[e + H_POCV_CRACK]) / P[e + H_POCV_DP], 0.0), 1.0)
+    y[s + E_POCV1] += (t1 - y[s + E_POCV1]) * k
+    y[s + E_POCV2] += (t2 - y[s + E_POCV2]) * k
+    return supplied
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def eha_flows(y, P, wk, c, w_flows, w_eha):
+    """Flows into cylinder c's chambers (wk[w_flows + 2c + side], derivatives 8 further on)
+    and into its lines and accumulator (wk[w_eha + X_*]); returns the throttling power."""
+    e = P_EHA + c * PEHA_STRIDE
+    s = S_EHA + c * EHA_STRIDE
+    sb = S_CYL + c * CYL_STRIDE
+    x = w_eha + c * X_STRIDE
+    dp_lam = P[P_DP_LAM]
+    pa, pb = y[sb + C_PA], y[sb + C_PB]
+    p1, p2, pacc = y[s + E_P1], y[s + E_P2], y[s + E_PACC]
+    loss = 0.0
+    # poppet valves: line 1 <-> chamber a, line 2 <-> chamber b
+    q_a, d_a = _orifice(p1 - pa, y[s + E_PVA] * P[e + H_K_PV], dp_lam)
+    q_b, d_b = _orifice(p2 - pb, y[s + E_PVB] * P[e + H_K_PV], dp_lam)
+    loss += q_a * (p1 - pa) + q_b * (p2 - pb)
+    qa_in, dqa = q_a, -d_a
+    qb_in, dqb = q_b, -d_b
+    q1, dq1 = -q_a, -d_a
+    q2, dq2 = -q_b, -d_b
+    qacc = 0.0
+    dqacc = 0.0
+    # the pump: D w from line 2 into line 1, less its laminar leakage back
+    leak = P[e + H_PUMP_LEAK]
+    qp = P[e + H_DISP] * y[s + E_W] - leak * (p1 - p2)
+    q1 += qp
+    q2 -= qp
+    dq1 -= leak
+    dq2 -= leak
+    # relief valves: each chamber and each line to the accumulator, linear above the setting
+    p_rv = P[e + H_P_RELIEF]
+    k_rv = P[e + H_K_RELIEF]
+    if pa > p_rv:
+        q = k_rv * (pa - p_rv)
+        qa_in -= q
+        dqa -= k_rv
+        qacc += q
+        loss += q * (pa - pacc)
+    if pb > p_rv:
+        q = k_rv * (pb - p_rv)
+        qb_in -= q
+        dqb -= k_rv
+        qacc += q
+        loss += q * (pb - pacc)
+    if p1 > p_rv:
+        q = k_rv * (p1 - p_rv)
+        q1 -= q
+        dq1 -= k_rv
+        qacc += q
+        loss += q * (p1 - pacc)
+    if p2 > p_rv:
+        q = k_rv * (p2 - p_rv)
+        q2 -= q
+        dq2 -= k_rv
+        qacc += q
+        loss += q * (p2 - pacc)
+    # POCVs (both ways once piloted open) and check valves (accumulator -> line only)
+    k_cv = P[e + H_K_CV]
+    cv_crack = P[e + H_CV_CRACK]
+    for j in range(2):
+        pj = p1 if j == 0 else p2
+        o = y[s + (E_POCV1 if j == 0 else E_POCV2)]
+        q, d = _orifice(pacc - pj, o * P[e + H_K_POCV], dp_lam)
+        if pacc - pj > cv_crack:
+            qc, dc = _orifice(pacc - pj - cv_crack, k_cv, dp_lam)
+            q += qc
+            d += dc
+        loss += q * (pacc - pj)
+        if j == 0:
+            q1 += q
+            dq1 -= d
+        else:
+            q2 += q
+            dq2 -= d
+        qacc -= q
+        dqacc -= d
+    wk[w_flows + 2 * c] = qa_in
+    wk[w_flows + 8 + 2 * c] = dqa
+    wk[w_flows + 2 * c + 1] = qb_in
+    wk[w_flows + 8 + 2 * c + 1] = dqb
+    wk[x + X_Q1] = q1
+    wk[x + X_DQ1] = dq1
+    wk[x + X_Q2] = q2
+    wk[x + X_DQ2] = dq2
+    wk[x + X_QACC] = qacc
+    wk[x + X_DQACC] = dqacc
+    wk[x + X_VALVE_LOSS] = loss
+    return loss
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def accumulator_capacity(pacc, P, e):
+    """dV/dp of the accumulator's oil at gauge pressure pacc (polytropic gas), m^3/Pa."""
+    pabs = max(pacc + P_ATM, P[e + H_ACC_P0])
+    vg = P[e + H_ACC_V0] * (P[e + H_ACC_P0] / pabs) ** (1.0 / P[e + H_ACC_N])
+    return vg / (P[e + H_ACC_N] * pabs)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def eha_pressures(y, P, wk, c, h, w_eha):
+    """Line and accumulator pressures after a step h, linearly implicit in their own flows."""
+    e = P_EHA + c * PEHA_STRIDE
+    s = S_EHA + c * EHA_STRIDE
+    x = w_eha + c * X_STRIDE
+    g = h * P[P_BETA] / P[e + H_V_LINE]
+    p_min = P[P_P_MIN]
+    p1 = y[s + E_P1] + g * wk[x + X_Q1] / (1.0 - g * wk[x + X_DQ1])
+    p2 = y[s + E_P2] + g * wk[x + X_Q2] / (1.0 - g * wk[x + X_DQ2])
+    y[s + E_P1] = p1 if p1 > p_min else p_min
+    y[s + E_P2] = p2 if p2 > p_min else p_min
+    ga = h / accumulator_capacity(y[s + E_PACC], P, e)
+    pacc = y[s + E_PACC] + ga * wk[x + X_QACC] / (1.0 - ga * wk[x + X_DQACC])
+    # the gas cannot expand beyond its precharge volume: the accumulator is empty there
+    y[s + E_PACC] = max(pacc, P[e + H_ACC_P0] - P_ATM)
+    y[s + E_E_VALVE_LOSS] += h * wk[x + X_VALVE_LOSS]
