@@ -14,6 +14,7 @@ from config import ConfigError, Section, show
 from contracts.emulator import CHANNELS
 from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
 from contracts.signals import VALVES, check_pose
+from plant_emulator.eha import fault_text as eha_fault_text
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import DEFAULT_EMULATOR, load_emulator, plant_names, resolve_plant
 from plant_emulator.sensors import SensorSample
@@ -48,15 +49,31 @@ class SimHal:
             u = float(commands.get(v, 0.0))
             ok = math.isfinite(u) and not self._disabled
             self._cmd[i] = min(max(u, -1.0), 1.0) if ok else 0.0
+        for a in self.emu.drives.names:  # EHA drives: enable, and the load-holding signal
+            lh = float(commands.get(f"lh_{a}", 0.0))
+            on = not self._disabled
+            self.emu.drive_command(a, enable=on, load_holding=on and lh >= 0.5)
         self.sample, self.truth = self.emu.step(self._cmd)
         self._steps += 1
+        for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
+            self.faults.add(f"drive {a}: {eha_fault_text(code)}")
 
     def safe_state(self) -> None:
-        """Every valve neutral now (the plant's next tick holds them) and until ``reset()``."""
+        """Every valve neutral now (the plant's next tick holds them) and until ``reset()``;
+        EHA drives disabled and their load-holding valves shut at once."""
         self._disabled = True
         self._cmd = [0.0] * len(VALVES)
+        for a in self.emu.drives.names:
+            self.emu.drive_command(a, enable=False, load_holding=False)
 
     def reset(self) -> None:
+        for a in self.emu.drives.names:  # a drive's fault reset (it stays if its cause does)
+            self.emu.drive_command(a, enable=False, load_holding=False, fault_reset=True)
+        self.emu.drives.faults_seen[:] = [
+            (a, int(self.emu.drive_status(a)["fault"]))
+            for a in self.emu.drives.names
+            if self.emu.drive_status(a)["fault"]
+        ]
         self.faults.clear()
         self._disabled = False
 
