@@ -35,20 +35,26 @@ class SimHal:
         self._cmd = [0.0] * len(VALVES)
         self._disabled = False
         self._steps = 0
+        self._reads = 0  # every read receives every channel: health() counts from this
+        # what a read of a fault-free sensor model gives, built once (each read copies them)
+        self._all_ok = dict.fromkeys(CHANNELS, Quality.OK)
+        self._fresh = dict.fromkeys(CHANNELS, 0.0)
         self.sample, self.truth = emu.step(self._cmd)  # one tick at rest: the first sample
 
     def read(self) -> Reading:
         s: SensorSample = self.sample
-        q = {ch: Quality.OK if s.valid[ch] else Quality.MISSING for ch in CHANNELS}
-        for ch in CHANNELS:
-            self._health[ch].received += 1
-        return Reading(dict(s.values), dict.fromkeys(CHANNELS, 0.0), q)
+        self._reads += 1
+        q = dict(self._all_ok)
+        for ch in s.missing:
+            q[ch] = Quality.MISSING
+        return Reading(dict(zip(CHANNELS, s.array.tolist(), strict=True)), dict(self._fresh), q)
 
     def write(self, commands: Mapping[str, float]) -> None:
+        cmd, get, off = self._cmd, commands.get, self._disabled
         for i, v in enumerate(VALVES):
-            u = float(commands.get(v, 0.0))
-            ok = math.isfinite(u) and not self._disabled
-            self._cmd[i] = min(max(u, -1.0), 1.0) if ok else 0.0
+            u = float(get(v, 0.0))
+            ok = not off and math.isfinite(u)
+            cmd[i] = (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if ok else 0.0
         for a in self.emu.drives.names:  # EHA drives: enable, and the load-holding signal
             lh = float(commands.get(f"lh_{a}", 0.0))
             on = not self._disabled
@@ -78,6 +84,8 @@ class SimHal:
         self._disabled = False
 
     def health(self) -> dict[str, ChannelHealth]:
+        for h in self._health.values():
+            h.received = self._reads
         return self._health
 
     def counters(self) -> dict[str, int]:

@@ -8,7 +8,6 @@ switched per channel at run time: ``freeze`` holds the last value, ``dropout`` r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,6 +17,8 @@ from plant_emulator.kernel import njit
 
 __all__ = ["SensorModel", "SensorSample"]
 _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
+_INDEX = {ch: i for i, ch in enumerate(CHANNELS)}
+_NONE: frozenset[str] = frozenset()
 
 
 @njit(cache=True)
@@ -36,12 +37,65 @@ def _measure(v, sigma, step, noise, drift, drift_step, drift_limit):
         v[i] = x
 
 
-@dataclass(frozen=True)
 class SensorSample:
-    tick: int
-    t: float
-    values: dict[str, float]
-    valid: dict[str, bool]
+    """What the sensors read in one tick. ``values`` and ``valid`` (channel -> value, channel
+    -> has a value) are built when first read: an in-process run that takes ``array`` (every
+    channel in CHANNELS order, NaN where there is none) and ``missing`` pays no dicts."""
+
+    __slots__ = ("_valid", "_values", "array", "missing", "t", "tick")
+
+    def __init__(
+        self,
+        tick: int,
+        t: float,
+        values: dict[str, float] | None = None,
+        valid: dict[str, bool] | None = None,
+        *,
+        array: np.ndarray | None = None,
+        missing: frozenset[str] = frozenset(),
+    ) -> None:
+        self.tick = tick
+        self.t = t
+        self._values = values
+        self._valid = valid
+        if array is None:  # given as dicts: the array view of them
+            values = values or {}
+            array = np.array([values.get(ch, math.nan) for ch in CHANNELS])
+            missing = frozenset(ch for ch in CHANNELS if not (valid or {}).get(ch, False))
+        self.array = array
+        self.missing = missing
+
+    @property
+    def values(self) -> dict[str, float]:
+        if self._values is None:
+            self._values = dict(zip(CHANNELS, self.array.tolist(), strict=True))
+        return self._values
+
+    @property
+    def valid(self) -> dict[str, bool]:
+        if self._valid is None:
+            valid = dict.fromkeys(CHANNELS, True)
+            for ch in self.missing:
+                valid[ch] = False
+            self._valid = valid
+        return self._valid
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SensorSample):
+            return NotImplemented
+        return (self.tick, self.t, self.values, self.valid) == (
+            other.tick,
+            other.t,
+            other.values,
+            other.valid,
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"SensorSample(tick={self.tick}, t={self.t}, values={self.values}, valid={self.valid})"
+        )
 
 
 class SensorModel:
@@ -106,12 +160,13 @@ class SensorModel:
             raw, self._sigma, self._step, noise, self._drift, self._drift_step, self._drift_limit
         )
         v = raw
-        self._last = v
-        values = dict(zip(CHANNELS, v.tolist(), strict=True))
-        valid = dict.fromkeys(CHANNELS, True)
-        for ch, held in self.frozen.items():
-            values[ch] = held
-        for ch in self.dropped:
-            values[ch] = math.nan
-            valid[ch] = False
-        return SensorSample(tick=tick, t=t, values=values, valid=valid)
+        if self.frozen or self.dropped:  # faults switched on: the sample shows them
+            v = raw.copy()
+            for ch, held in self.frozen.items():
+                v[_INDEX[ch]] = held
+            for ch in self.dropped:
+                v[_INDEX[ch]] = math.nan
+        self._last = raw
+        return SensorSample(
+            tick, t, array=v, missing=frozenset(self.dropped) if self.dropped else _NONE
+        )
