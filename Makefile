@@ -49,6 +49,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_tick.py
 	$(BIN)/python benchmarks/bench_emulator.py
 	$(BIN)/python benchmarks/bench_import.py
+	$(BIN)/python benchmarks/bench_sim.py --reproduce
+	$(BIN)/python benchmarks/bench_tune.py
+	$(BIN)/python benchmarks/bench_step.py
 
 reproduce: $(STAMP)
 	$(BIN)/crane reproduce
