@@ -199,6 +199,25 @@ def _tip_frequency(p: Section, axis: str | None, ctx: BuildContext) -> TipFreque
     return TipFrequency(*(src.number(k, defaults[k]) for k in keys))
 
 
+# Paper D Table 2 (cylinders), Table 5 (pump), Table 6 (kp, kpf, wpf); the drive's speed limit
+# as the eha plant's (assumption there: the AM8064R's rated 3000 rpm)
+_EHA_CYLINDERS = {"main": (0.160, 0.100), "knuckle": (0.150, 0.100)}
+_EHA_DEFAULTS = {"kp": 5.0, "kpf": 0.001, "wpf": 5.32, "displacement_cc": 18.0}
+
+
+def _eha_speed(p: Section, axis: str | None, ctx: BuildContext) -> EhaSpeedCommand:
+    _actuator(axis, ctx, p)
+    dp, dr = _EHA_CYLINDERS.get(axis or "", (..., ...))
+    return EhaSpeedCommand(
+        ctx.ts,
+        *(p.number(k, _EHA_DEFAULTS[k]) for k in ("kp", "kpf", "wpf")),
+        p.number("piston_diameter", dp),
+        p.number("rod_diameter", dr),
+        p.number("displacement_cc", _EHA_DEFAULTS["displacement_cc"]),
+        p.number("max_speed_rpm", 3000.0),
+    )
+
+
 @dataclass(frozen=True)
 class BlockType:
     """A chain type name: its block class (which declares the parameters), how it is built from
@@ -256,13 +275,7 @@ BLOCK_TYPES: dict[str, BlockType] = {
         lambda p, axis, ctx: Saturation(p.number("lower", -1.0), p.number("upper", 1.0)),
     ),
     # electro-hydrostatic actuators, Paper D Eq. 6-10 (control_blocks/eha.py)
-    "eha_speed": BlockType(
-        EhaSpeedCommand,
-        lambda p, axis, ctx: EhaSpeedCommand(
-            ctx.ts,
-            *(p.number(k) for k in EhaSpeedCommand.parameter_names()),
-        ),
-    ),
+    "eha_speed": BlockType(EhaSpeedCommand, _eha_speed, axis=True),
     "load_holding": BlockType(
         LoadHoldingLogic,
         lambda p, axis, ctx: LoadHoldingLogic(
