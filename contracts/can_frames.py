@@ -136,6 +136,34 @@ VALVE_STATE = {0: "ok", 1: "fault", 2: "disabled", 3: "booting"}
 FAULT_CODES = {0: "none", 1: "command timeout", 2: "spool stuck", 3: "internal", 4: "bad command"}
 
 
+# EHA servo drives (Paper D), velocity mode in the style of CiA 402: DriveCmd_<Section> carries
+# the target velocity (rpm) and the control word, DriveStatus_<Section> the status word, actual
+# velocity and torque, DriveStatus2_<Section> the DC-link voltage, fault code and the
+# load-holding poppets' monitored state
+DRIVE_SECTIONS = ("Main", "Knuckle")
+CW_SWITCH_ON = 1 << 0
+CW_ENABLE_VOLTAGE = 1 << 1
+CW_QUICK_STOP = 1 << 2  # 1 = quick stop NOT active (CiA 402)
+CW_ENABLE_OPERATION = 1 << 3
+CW_FAULT_RESET = 1 << 7
+CW_LOAD_HOLDING_OPEN = 1 << 11  # manufacturer-specific: open the load-holding poppets
+CW_OPERATE = CW_SWITCH_ON | CW_ENABLE_VOLTAGE | CW_QUICK_STOP | CW_ENABLE_OPERATION
+SW_OPERATION_ENABLED = 1 << 2
+SW_FAULT = 1 << 3
+SW_LH_OPEN = 1 << 8
+DRIVE_FAULT_CODES = {
+    0: "none",
+    1: "overspeed request",
+    2: "over-torque",
+    3: "DC-link overvoltage",
+    4: "drive fault",
+    5: "load-holding valve failed to open",
+    6: "load-holding valve failed to close",
+    7: "command timeout",
+}
+DRIVE_TIMEOUT = 7
+
+
 def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
     """Open a python-can bus, turning the usual set-up failures into one clear message."""
     try:

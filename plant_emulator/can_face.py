@@ -18,7 +18,17 @@ from dataclasses import dataclass
 
 import can
 
-from contracts.can_frames import SECTIONS, SENSOR_SIGNALS, Counters, MessageMap
+from contracts.can_frames import (
+    CW_FAULT_RESET,
+    CW_LOAD_HOLDING_OPEN,
+    CW_OPERATE,
+    DRIVE_TIMEOUT,
+    SECTIONS,
+    SENSOR_SIGNALS,
+    SW_FAULT,
+    Counters,
+    MessageMap,
+)
 from contracts.signals import VALVES
 from plant_emulator.model import CraneEmulator
 
@@ -57,6 +67,25 @@ class ValveModule:
     gaps_over_2_periods: int = 0
 
 
+@dataclass
+class DriveModule:
+    """An EHA servo drive's CAN side (velocity mode, CiA 402 style): the same boot, heartbeat
+    and command watchdog as a valve module; a command timeout disables the drive (its
+    poppets shut, its brake holds the pump) and latches fault 7 until a fault reset."""
+
+    actuator: str
+    section: str
+    booted: bool = False
+    rpm: float = 0.0
+    control: int = 0
+    last_cmd_ns: int = 0
+    armed: bool = False
+    timed_out: bool = False
+    commands: int = 0
+    rejected: int = 0
+    timeouts: int = 0
+
+
 class CanDevices:
     def __init__(
         self,
@@ -74,6 +103,9 @@ class CanDevices:
         self.boot_ns = int(boot_delay_s * 1e9)
         self.clock = clock
         self.valves = {v: ValveModule(s) for v, s in zip(VALVES, SECTIONS, strict=True)}
+        # an EHA cylinder's drive takes the place of its valve section's command
+        self.drives = {a: DriveModule(a, a.capitalize()) for a in emu.drives.names}
+        self._rpm_max = emu.params.eha.w_max * 60.0 / (2.0 * math.pi) if self.drives else 1.0
         self._counters = Counters()
         self._tx_counter: dict[str, int] = {}
         self._tick_ms = round(emu.params.tick_s * 1000)
@@ -138,6 +170,22 @@ class CanDevices:
                 v.enabled = sig["Mode"] == 1
                 if v.state == 0:
                     v.setpoint = sig["Setpoint"] if v.enabled else 0.0
+            elif name.startswith("DriveCmd_"):
+                d = self.drives.get(name.removeprefix("DriveCmd_").lower())
+                if d is None:
+                    continue  # no EHA on that cylinder in this plant
+                if not self._counters.check(name, int(sig["AliveCounter"])):
+                    d.rejected += 1
+                    continue
+                cw = int(sig["ControlWord"])
+                if cw & CW_FAULT_RESET and not d.control & CW_FAULT_RESET:  # rising edge
+                    d.timed_out = False
+                    self.emu.drive_command(d.actuator, False, False, fault_reset=True)
+                d.commands += 1
+                d.last_cmd_ns = now
+                d.armed = True
+                d.rpm = float(sig["TargetVelocity"])
+                d.control = cw
             elif name == "ValveReset":
                 section = int(sig["Section"])
                 for i, v in enumerate(self.valves.values()):
@@ -163,6 +211,19 @@ class CanDevices:
                 else:
                     v.timeouts_disabled += 1
         cmd = [v.setpoint if v.state == 0 else 0.0 for v in self.valves.values()]
+        for a, d in self.drives.items():
+            if not d.booted and booted:
+                d.booted = True
+                d.last_cmd_ns = now
+                self._send(f"Heartbeat_Drive_{d.section}", {"NmtState": 0})
+            if d.armed and not d.timed_out and now - d.last_cmd_ns > self.timeout_ns:
+                d.timed_out = True  # the watchdog: disable, poppets shut, latched
+                d.timeouts += 1
+            run = d.booted and not d.timed_out and d.control & CW_OPERATE == CW_OPERATE
+            lh = run and bool(d.control & CW_LOAD_HOLDING_OPEN)
+            self.emu.drive_command(a, enable=run, load_holding=lh)
+            # the set-point as a share of the drive's speed limit; beyond it the drive faults
+            cmd[VALVES.index(a)] = d.rpm / self._rpm_max if run else 0.0
         self.sample, self.truth = self.emu.step(cmd)
         self.k += 1
         ms = self.k * self._tick_ms
@@ -178,7 +239,11 @@ class CanDevices:
                         "FaultCode": v.fault_code,
                     },
                 )
+        self._send_drives(ms)
         if ms % 100 == 0:
+            for d in self.drives.values():
+                if d.booted:
+                    self._send(f"Heartbeat_Drive_{d.section}", {"NmtState": 5})
             for node, msg in HEARTBEATS.items():
                 if node.startswith("Valve_") and (
                     self.valves[VALVES[SECTIONS.index(node[6:])]].silent or not booted
@@ -190,6 +255,33 @@ class CanDevices:
                 can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8, data=bytes(8))
             )
         self._error_frames = 0
+
+    def _send_drives(self, ms: int) -> None:
+        for a, d in self.drives.items():
+            if not d.booted:
+                continue
+            st = self.emu.drive_status(a)
+            word = st["status_word"] | (SW_FAULT if d.timed_out else 0)
+            if ms % round(self.mm.cycle_s("DriveStatus_Main") * 1000) == 0:
+                self._send(
+                    f"DriveStatus_{d.section}",
+                    {
+                        "StatusWord": word,
+                        "ActualVelocity": round(min(max(st["speed_rpm"], -7200.0), 7200.0)),
+                        "Torque": round(min(max(st["torque"], -300.0), 300.0), 2),
+                    },
+                )
+            if ms % round(self.mm.cycle_s("DriveStatus2_Main") * 1000) == 0:
+                e = self.truth.eha.get(a, {})
+                bits = (e.get("poppet_a", 0.0) > 0.5) | (e.get("poppet_b", 0.0) > 0.5) << 1
+                self._send(
+                    f"DriveStatus2_{d.section}",
+                    {
+                        "DcLinkVoltage": round(min(max(st["dc_link_v"], 0.0), 1000.0), 1),
+                        "FaultCode": st["fault"] or (DRIVE_TIMEOUT if d.timed_out else 0),
+                        "LoadHolding": int(bits),
+                    },
+                )
 
     def _send_sensors(self, ms: int) -> None:
         v = self.sample.values
@@ -228,7 +320,16 @@ class CanDevices:
             self._send("WireLength", {"Length": v["wire_length"]})
 
     def status(self) -> dict:
-        return {
+        drives = {
+            f"drive_{a}": {
+                "timed_out": d.timed_out,
+                "commands": d.commands,
+                "rejected": d.rejected,
+                "timeouts": d.timeouts,
+            }
+            for a, d in self.drives.items()
+        }
+        return drives | {
             v: {
                 "state": m.state,
                 "fault_code": m.fault_code,

@@ -20,7 +20,6 @@ import dataclasses
 import numpy as np
 
 from config import CONFIG_DIR, load_yaml
-from io_drivers.sim import SimHal
 from plant_emulator.model import CraneEmulator
 from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
@@ -50,29 +49,32 @@ def eha_plant(plant: Plant | None) -> Plant:
     return dataclasses.replace(base, name=f"{base.name}+eha", data=data)
 
 
-class TappedHal(SimHal):
-    """The sim HAL, keeping the consumed power, the power into the cylinders and the energies
-    of every tick, for the power and energy plot."""
+def tapped_hal(emu: CraneEmulator):
+    """The sim HAL on ``emu``, keeping the consumed power, the power into the cylinders and
+    the energies of every tick (``.rows``), for the power and energy plot."""
+    from io_drivers.sim import SimHal  # the sim backend, loaded only where it is chosen
 
-    def __init__(self, emu, plant_file=None) -> None:
-        self.rows: list[tuple[float, ...]] = []
-        super().__init__(emu, plant_file)
+    class TappedHal(SimHal):
+        def __init__(self, emu, plant_file=None) -> None:
+            self.rows: list[tuple[float, ...]] = []
+            super().__init__(emu, plant_file)
 
-    def write(self, commands) -> None:
-        super().write(commands)
-        tr = self.truth
-        ehas = tr.eha
-        el = sum(e["electrical_j"] for e in ehas.values())
-        self.rows.append(
-            (tr.consumed_power, tr.cylinder_power, tr.energy_consumed, el, tr.energy_drawn)
-        )
+        def write(self, commands) -> None:
+            super().write(commands)
+            tr = self.truth
+            el = sum(e["electrical_j"] for e in tr.eha.values())
+            self.rows.append(
+                (tr.consumed_power, tr.cylinder_power, tr.energy_consumed, el, tr.energy_drawn)
+            )
+
+    return TappedHal(emu)
 
 
 def _run(controller: str, plant: Plant) -> dict:
     """One lockstep run of the load case through the service on ``plant``."""
     emu = CraneEmulator(plant.params())
     emu.reset(pose=start_of("reproduce_c1"), payload_mass=payload_of(plant, PAYLOAD))
-    hal = TappedHal(emu)
+    hal = tapped_hal(emu)
     cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
     res = simulate_path(
         cfg, hal, path_2d(), settle_s=HOLD_S, signals=SIGNALS, truth=("alpha_true",)
