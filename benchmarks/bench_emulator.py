@@ -23,6 +23,8 @@ from plant_emulator.params import load_emulator
 from plant_emulator import kernel as K
 emu = CraneEmulator(load_emulator(sys.argv[4]))
 emu.reset(pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0)
+for a in emu.drives.names:  # EHA plant: drives enabled, poppets open, so the EHAs work
+    emu.drive_command(a, enable=True, load_holding=True)
 emu.step([0.0] * 5)
 ready = time.perf_counter() - t0
 mode, ticks, repeats = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
@@ -68,7 +70,9 @@ def main() -> None:
     print(f"start-up incl. compile, empty cache : {cold:6.1f} s")
     print(f"start-up with numba's disk cache     : {warm:6.1f} s")
     print(f"real-time factor, compiled kernel    : {kernel_rtf:6.0f}x   (nominal plant)")
-    for plant in ("nominal", "lab"):
+    _, eha_kernel_rtf = run("kernel", 1000, 5, plant="eha")
+    print(f"real-time factor, compiled kernel    : {eha_kernel_rtf:6.0f}x   (eha plant)")
+    for plant in ("nominal", "lab", "eha"):
         _, step_rtf = run("step", 1000, 5, plant=plant)
         print(
             f"real-time factor, step(), {plant:8s}  : {step_rtf:6.0f}x   (goal >= 200x; kernel +"

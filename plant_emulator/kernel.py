@@ -716,6 +716,15 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _any_eha(P):
+    """Whether any cylinder is on an EHA: the valve plants skip every EHA branch."""
+    on = 0.0
+    for c in range(N_CYL):
+        on += P[P_EHA + c * PEHA_STRIDE]
+    return on > 0.5
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _comp(dp, p_set, dp_lam):
     """Pressure-compensated flow fraction for a supply margin dp (Eq. 2.1-2.5), and d/d(dp)."""
     if dp <= 0.0:
@@ -808,6 +817,12 @@ def _open_orifice(dp, p_set, dp_lam):
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def chamber_flows(y, P, U, wk, out):
+    """chamber_flows_of with the EHAs the parameters name (the offline reference's call)."""
+    return chamber_flows_of(y, P, U, wk, out, _any_eha(P))
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def chamber_flows_of(y, P, U, wk, out, any_eha):
     """Net flow into each chamber (wk[W_FLOWS + 2c + side]) and its derivative with respect to
     the chamber pressure (wk[W_FLOWS + 8 + 2c + side], always <= 0), from the spools, CBVs,
     leakage and the supply; leaves the pump's and compensators' target pressures in wk;
@@ -818,7 +833,7 @@ def chamber_flows(y, P, U, wk, out):
     p_load_max = 0.0
     active = 0
     for c in range(N_CYL):
-        if P[P_EHA + c * PEHA_STRIDE] > 0.5:  # an EHA: no valve section on the supply
+        if any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5:  # an EHA: no valve on the supply
             continue
         base = P_CYL + c * PCYL_STRIDE
         sb = S_CYL + c * CYL_STRIDE
@@ -851,15 +866,13 @@ def chamber_flows(y, P, U, wk, out):
         sb = S_CYL + c * CYL_STRIDE
         wk[W_PC_TARGET + c] = ps
         wk[W_QFED + c] = 0.0
-        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
-            eha_flows(y, P, wk, c, W_FLOWS, W_EHA)
-            sides = 0
-        else:
-            sides = 2
+        is_eha = any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5
         op, direction = _opening(y[sb + C_SPOOL], P, base)
+        if is_eha:  # no valve section: its flows are the EHA's, below
+            direction = 0
         qmax = P[base + K_QMAX]
         mode = P[base + K_CBV_MODE]
-        for side in range(sides):
+        for side in range(2):
             p = y[sb + (C_PA if side == 0 else C_PB)]
             fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
             drained = (direction > 0 and side == 1) or (direction < 0 and side == 0)
@@ -888,6 +901,8 @@ def chamber_flows(y, P, U, wk, out):
                 dq = -dq_out
             wk[W_FLOWS + 2 * c + side] = q
             wk[W_FLOWS + 8 + 2 * c + side] = dq
+        if is_eha:
+            eha_flows(y, P, wk, c, W_FLOWS, W_EHA)
         # leakage across the piston seal, laminar (a -> b)
         leak = P[base + K_LEAK]
         if leak > 0.0:
@@ -932,6 +947,27 @@ def _valve_target(y, P, U, c, sb, base, h):
 @njit(cache=True, fastmath=True, error_model="numpy")
 def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """Advance the state by one fixed step h (see the module docstring for the scheme)."""
+    if _any_eha(P):
+        substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+    else:
+        substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """One step of a plant without EHAs: their branches are compiled out."""
+    _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, False)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
+    """One step of a plant with EHAs (plant_emulator.eha_kernel)."""
+    _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, True)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, any_eha):
+    """The step itself; ``any_eha`` is a constant of each caller."""
     dynamics(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
     # 1. mechanics: symplectic Euler (damping linearly implicit)
     for i in range(5):
@@ -963,15 +999,16 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         y[sb + C_CBVA] += (ta - y[sb + C_CBVA]) * wk[W_LAG_CBV + c]
         y[sb + C_CBVB] += (tb - y[sb + C_CBVB]) * wk[W_LAG_CBV + c]
     # the EHAs' drives, motors, pumps and valves (plant_emulator.eha_kernel)
-    el_power = 0.0
-    for c in range(N_CYL):
-        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
-            pe = eha_drive(y, P, U, c, h)
-            out[O_ACT_POWER + c] = pe
-            el_power += pe
-    out[O_EL_POWER] = el_power
+    if any_eha:
+        el_power = 0.0
+        for c in range(N_CYL):
+            if P[P_EHA + c * PEHA_STRIDE] > 0.5:
+                pe = eha_drive(y, P, U, c, h)
+                out[O_ACT_POWER + c] = pe
+                el_power += pe
+        out[O_EL_POWER] = el_power
     # 3. chamber pressures, linearly implicit in the orifice flows, with the new velocities
-    power = chamber_flows(y, P, U, wk, out)
+    power = chamber_flows_of(y, P, U, wk, out, any_eha)
     # the load-sensing pump's shaft power (its leakage and friction, Paper D sec. 7), shared
     # out among the valve sections by the flow each drew; standby when none drew any
     shaft = 0.0
@@ -982,23 +1019,25 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     out[O_SHAFT_POWER] = shaft
     y[S_E_SHAFT] += h * shaft
     q_all = out[O_FLOW]
-    if q_all <= 0.0:
+    per_flow = 0.0
+    if q_all > 0.0:
+        per_flow = shaft / q_all
+    else:
         y[S_E_STANDBY] += h * shaft
     hb = h * P[P_BETA]
     p_min = P[P_P_MIN]
     for c in range(N_CYL):
-        sb = S_CYL + c * CYL_STRIDE
         base = P_CYL + c * PCYL_STRIDE
-        _, v_c = _piston(y, P, c)
-        p_cyl = (y[sb + C_PA] * P[base + K_AREA_A] - y[sb + C_PB] * P[base + K_AREA_B]) * v_c
+        va, vb, rate_a, rate_b = _volumes(y, P, c)
+        # energy accounts: hydraulic power into the cylinder (rate_a = A_a v, rate_b = -A_b v);
+        # a valve section's share of the pump shaft power by its flow
+        sb = S_CYL + c * CYL_STRIDE
+        p_cyl = y[sb + C_PA] * rate_a + y[sb + C_PB] * rate_b
         out[O_CYL_POWER + c] = p_cyl
         y[S_W_CYL + c] += h * p_cyl
-        if P[P_EHA + c * PEHA_STRIDE] < 0.5:
-            pc = shaft * wk[W_QFED + c] / q_all if q_all > 0.0 else 0.0
-            out[O_ACT_POWER + c] = pc
+        if not (any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5):
+            out[O_ACT_POWER + c] = per_flow * wk[W_QFED + c]
         y[S_E_ACT + c] += h * out[O_ACT_POWER + c]
-    for c in range(N_CYL):
-        va, vb, rate_a, rate_b = _volumes(y, P, c)
         ia = S_CYL + c * CYL_STRIDE + C_PA
         ib = S_CYL + c * CYL_STRIDE + C_PB
         fa = W_FLOWS + 2 * c
@@ -1010,7 +1049,7 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         y[ib] = pb if pb > p_min else p_min
         sc = S_CYL + c * CYL_STRIDE + C_PC
         y[sc] += (wk[W_PC_TARGET + c] - y[sc]) * wk[W_LAG_COMP]
-        if P[P_EHA + c * PEHA_STRIDE] > 0.5:
+        if any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5:
             eha_pressures(y, P, wk, c, h, W_EHA)
     y[S_PS] += (wk[W_PS_TARGET] - y[S_PS]) * wk[W_LAG_PUMP]
     y[S_E_SUPPLY] += h * power
@@ -1070,8 +1109,12 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     wk[W_LAG_PUMP] = 1.0 - math.exp(-h / P[P_TAU_PUMP]) if P[P_TAU_PUMP] > 0.0 else 1.0
     wk[W_LAG_COMP] = 1.0 - math.exp(-h / P[P_TAU_COMP]) if P[P_TAU_COMP] > 0.0 else 1.0
     curvatures(y, P, wk)
-    for _ in range(n):
-        substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+    if _any_eha(P):
+        for _ in range(n):
+            substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
+    else:
+        for _ in range(n):
+            substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
