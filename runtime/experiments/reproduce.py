@@ -660,6 +660,13 @@ ROWS["G1"] = RowSpec(
     cost=3.0,
 )
 
+# rows defined beside their systems; they use this module's helpers, so they come after them
+from runtime.experiments.deflection import f1_row  # noqa: E402
+from runtime.experiments.eha import D1  # noqa: E402
+
+ROWS["F1"] = f1_row()
+ROWS["D1"] = D1
+
 
 def _finite(figures: dict) -> dict:
     """NaN (nothing to remove above the floor, no swing to cut) as None: valid JSON."""
