@@ -338,6 +338,8 @@ def _friction_curve(v, P, base):
     if fs <= fc:
         return fc
     r = v / P[P_V_STRIBECK]
+    if r * r > 30.0:  # sliding: the stiction term is below 1e-13 of itself
+        return fc
     return fc + (fs - fc) * math.exp(-r * r)
 
 

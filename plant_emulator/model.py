@@ -8,6 +8,7 @@ driver use this class directly; the Zenoh node wraps it.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -251,7 +252,7 @@ class CraneEmulator:
         self._flex_ratio = p.flex_damping_ratio if flex_damping else 0.0
         self._modal_work = _Work()
         # valve electronics dead time: the commands of the last n ticks, oldest first
-        self._delayed = np.zeros((p.dead_time_ticks, 4))
+        self._delayed: deque[list[float]] = deque([[0.0] * 4] * p.dead_time_ticks)
         self.y = np.zeros(L.N_STATE)
         self.U = np.zeros(L.N_INPUT)
         self.U[L.U_SLOW : L.U_SLOW + 4] = 1.0
@@ -462,7 +463,7 @@ class CraneEmulator:
         y[L.S_PS] = min(ps, self.P[L.P_P_RELIEF])
         for c in range(4):
             y[L.S_CYL + c * L.CYL_STRIDE + L.C_PC] = y[L.S_PS]
-        self._delayed[:] = 0.0
+        self._delayed = deque([[0.0] * 4] * self.params.dead_time_ticks)
         self.y = y
         self.size_flex_damper()
         K.dynamics(self.y, self.P, self.U, 0.0, *self.work.args())
@@ -539,11 +540,9 @@ class CraneEmulator:
             if v != v:  # NaN: treat as neutral, never as a number
                 v = 0.0
             U[L.U_VALVE + i] = min(max(v, -1.0), 1.0)
-        if len(self._delayed):  # the valve electronics' dead time, in whole ticks
-            now = U[L.U_VALVE : L.U_VALVE + 4].copy()
-            U[L.U_VALVE : L.U_VALVE + 4] = self._delayed[0]
-            self._delayed[:-1] = self._delayed[1:]
-            self._delayed[-1] = now
+        if self._delayed:  # the valve electronics' dead time: the commands of n ticks ago
+            self._delayed.append(U[L.U_VALVE : L.U_VALVE + 4].tolist())
+            U[L.U_VALVE : L.U_VALVE + 4] = self._delayed.popleft()
         if self._gust_ticks > 0:
             U[L.U_FORCE : L.U_FORCE + 3] = self._gust
             self._gust_ticks -= 1

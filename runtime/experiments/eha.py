@@ -25,6 +25,7 @@ from runtime.apps.sim import simulate_path
 from runtime.core.chain import load_controller
 from runtime.experiments.reproduce import (
     PAYLOAD,
+    ROWS,
     SIGNALS,
     Plant,
     RowSpec,
@@ -181,3 +182,4 @@ D1 = RowSpec(
     "kW / kJ",
     cost=1.5,
 )
+ROWS["D1"] = D1  # into the report's table, whichever of the two modules is imported first

@@ -662,10 +662,9 @@ ROWS["G1"] = RowSpec(
 
 # rows defined beside their systems; they use this module's helpers, so they come after them
 from runtime.experiments.deflection import f1_row  # noqa: E402
-from runtime.experiments.eha import D1  # noqa: E402
 
 ROWS["F1"] = f1_row()
-ROWS["D1"] = D1
+import runtime.experiments.eha  # noqa: E402, F401  (it adds D1 to ROWS: no import cycle)
 
 
 def _finite(figures: dict) -> dict:
