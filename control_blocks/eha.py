@@ -79,7 +79,8 @@ class EhaSpeedCommand(Block):
         self._started = False
 
     def get_state(self) -> tuple[float, float, bool]:
-        return (self._pf, self._dp_prev, self._started)
+        # plain floats: the inputs may be numpy scalars, and a snapshot must equal its restore
+        return (float(self._pf), float(self._dp_prev), self._started)
 
     def set_state(self, state) -> None:
         self._pf, self._dp_prev, self._started = float(state[0]), float(state[1]), bool(state[2])

@@ -74,10 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import zenoh
 
+    extra = router_config_extra()
     try:
-        session = zenoh.open(
-            zenoh_config(listen=listen, connect=args.connect, extra=router_config_extra())
-        )
+        session = zenoh.open(zenoh_config(listen=listen, connect=args.connect, extra=extra))
     except zenoh.ZError as exc:  # a port in use, an address not on this host
         print(f"crane router: cannot open the router on {listen}: {exc}", file=sys.stderr)
         return 1
