@@ -20,6 +20,7 @@ from contracts.signals import ACTUATORS, check_pose
 from plant_emulator import eha as E
 from plant_emulator import kernel as K
 from plant_emulator import layout as L
+from plant_emulator import modal
 from plant_emulator.params import DEFAULT_EMULATOR, EmulatorParams, load_emulator
 from plant_emulator.sensors import SensorModel, SensorSample
 
@@ -288,6 +289,16 @@ class CraneEmulator:
         lower = np.tril(w.M)
         return lower @ lower.T
 
+    def _inverse_diagonal(self, y: np.ndarray) -> np.ndarray:
+        """The diagonal of M(y)^-1, from the Cholesky factor dynamics() leaves (no LAPACK:
+        end stops and bristle damping are sized on it, and must be the same in every
+        process)."""
+        w = _Work()
+        K.dynamics(y, self.P, self.U, 0.0, *w.args())
+        out = np.zeros(5)
+        modal.inverse_diagonal(np.tril(w.M), out)
+        return out
+
     def flex_mode(self, y: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
         """The flex mode at a state: (omega rad/s, modal mass, shape with phi = 1).
 
@@ -305,14 +316,10 @@ class CraneEmulator:
             k = self._oil_stiffness(c, w.wk[K.W_CYL_X + c], bristles=False)
             stiff[coord] = k * (self.P[L.P_PINION] ** 2 if c == 0 else 1.0)
         stiff[3] = self.P[L.P_K_FLEX]
-        inv = np.linalg.inv(lower)
-        w2, vecs = np.linalg.eigh((inv * stiff) @ inv.T)
-        shapes = np.linalg.solve(lower.T, vecs)  # back to generalised coordinates
-        strain = stiff[:, None] * shapes**2
-        i = int(np.argmax(strain[3] / strain.sum(axis=0)))
-        shape = shapes[:, i] / shapes[3, i]
-        mass = float(shape @ (lower @ (lower.T @ shape)))
-        return math.sqrt(max(w2[i], 0.0)), mass, shape
+        shape = np.zeros(5)
+        # plain loops, not LAPACK: the same bits in every process (plant_emulator.modal)
+        w2, mass = modal.flex_mode(lower, stiff, 3, shape)
+        return math.sqrt(w2), mass, shape
 
     def size_flex_damper(self) -> None:
         """Set the flex damper so the flex mode has the configured damping ratio here.
@@ -359,9 +366,9 @@ class CraneEmulator:
                 for xk in grids["knuckle"]:
                     for xt in grids["telescope"]:
                         y = self._pose_state([0.0, xm, xk, 0.0, xt], m_pay)
-                        minv = np.linalg.inv(self._mass_matrix(y))
+                        minv = self._inverse_diagonal(y)
                         for c, coord in enumerate(L.CYL_COORD):
-                            m_eq = 1.0 / minv[coord, coord]
+                            m_eq = 1.0 / minv[coord]
                             if c == 0:
                                 m_eq /= r * r  # slew: rack mass equivalent
                             self._m_eq_min[c] = min(self._m_eq_min[c], m_eq)

@@ -362,3 +362,29 @@ def test_the_lab_pump_lags_and_the_nominal_one_does_not():
     rise = int(np.argmax(ps_lab > 0.63 * final))
     tau = lab.params.values["tau_pump"]
     assert 0.5 * tau <= (rise - 2) * TICK <= 3 * tau + 0.05  # after the dead time
+
+
+@pytest.mark.parametrize("xt, payload", [(1.5, 581.0), (3.5, 0.0)])
+def test_the_modal_loops_agree_with_lapack(xt, payload):
+    """The flex mode and M^-1's diagonal come from plain loops (the same bits in every
+    process, which LAPACK does not promise); they agree with scipy's generalised eigensolver
+    and numpy's inverse to 1e-12."""
+    import scipy.linalg
+
+    emu = _nominal()
+    emu.reset(pose={**POSE, "telescope": xt}, payload_mass=payload)
+    omega, mass, shape = emu.flex_mode()
+    m = emu._mass_matrix(emu.y)
+    stiff = np.zeros(5)
+    for c, coord in enumerate(L.CYL_COORD):
+        k = emu._oil_stiffness(c, emu.work.wk[K.W_CYL_X + c], bristles=False)
+        stiff[coord] = k * (emu.params.crane.geometry.slew_pinion_radius**2 if c == 0 else 1)
+    stiff[3] = emu.P[L.P_K_FLEX]
+    w2, vecs = scipy.linalg.eigh(np.diag(stiff), m)
+    strain = stiff[:, None] * vecs**2
+    i = int(np.argmax(strain[3] / strain.sum(axis=0)))
+    assert omega == pytest.approx(math.sqrt(w2[i]), rel=1e-12)
+    assert shape == pytest.approx(vecs[:, i] / vecs[3, i], abs=1e-12)
+    assert mass == pytest.approx(float(shape @ m @ shape), rel=1e-12)
+    inv = np.diag(np.linalg.inv(m))
+    assert emu._inverse_diagonal(emu.y) == pytest.approx(inv, rel=1e-12)
