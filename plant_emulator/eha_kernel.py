@@ -34,16 +34,7 @@ from __future__ import annotations
 
 import math
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - the same code runs as plain Python
-
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
-
+from plant_emulator.jit import FASTMATH, njit
 from plant_emulator.layout import (
     C_PA,
     C_PB,
@@ -123,7 +114,7 @@ X_Q1, X_DQ1, X_Q2, X_DQ2, X_QACC, X_DQACC, X_VALVE_LOSS = 0, 1, 2, 3, 4, 5, 6
 X_STRIDE = 8
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _orifice(dp, k, dp_lam):
     """Turbulent orifice k sqrt(dp), laminar below dp_lam; returns Q and dQ/ddp (>= 0)."""
     if dp >= dp_lam:
@@ -136,7 +127,7 @@ def _orifice(dp, k, dp_lam):
     return kl * dp, kl
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def torque_limit(w, P, e):
     """The motor's torque curve: peak torque up to the corner speed, constant power above."""
     aw = abs(w)
@@ -146,7 +137,7 @@ def torque_limit(w, P, e):
     return t
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def eha_drive(y, P, U, c, h):
     """One sub-step of the drive, motor, pump shaft and valve positions of cylinder c's EHA,
     at the line pressures of the step's start; books the drive's and pump's energies."""
@@ -245,7 +236,7 @@ def eha_drive(y, P, U, c, h):
     return supplied
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def eha_flows(y, P, wk, c, w_flows, w_eha):
     """Flows into cylinder c's chambers (wk[w_flows + 2c + side], derivatives 8 further on)
     and into its lines and accumulator (wk[w_eha + X_*]); returns the throttling power."""
@@ -335,7 +326,7 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
     return loss
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def accumulator_capacity(pacc, P, e):
     """dV/dp of the accumulator's oil at gauge pressure pacc (polytropic gas), m^3/Pa."""
     pabs = max(pacc + P_ATM, P[e + H_ACC_P0])
@@ -343,7 +334,7 @@ def accumulator_capacity(pacc, P, e):
     return vg / (P[e + H_ACC_N] * pabs)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def eha_pressures(y, P, wk, c, h, w_eha):
     """Line and accumulator pressures after a step h, linearly implicit in their own flows."""
     e = P_EHA + c * PEHA_STRIDE

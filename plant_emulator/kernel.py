@@ -35,17 +35,8 @@ from __future__ import annotations
 
 import math
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - the same code runs as plain Python
-
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
-
 from plant_emulator.eha_kernel import X_STRIDE, eha_drive, eha_flows, eha_pressures
+from plant_emulator.jit import FASTMATH, njit
 from plant_emulator.layout import (
     C_CBVA,
     C_CBVB,
@@ -207,7 +198,7 @@ BREAKAWAY_SHARE = 0.9  # elasto-plastic friction: below 0.9 Fc the bristles are 
 _FD = 1e-6  # step of the central difference for d2theta/dx2
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def linkage_cs(x, p, i0, j0):
     """cos theta, sin theta and dtheta/dx of a linkage, without an inverse trig function.
 
@@ -236,7 +227,7 @@ def linkage_cs(x, p, i0, j0):
     return c_de * co + s_de * so, s_de * co - c_de * so, -dzd / sd - dze / se
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def curvatures(y, P, wk):
     """d2theta/dx2 of both linkages (a forward difference of dtheta/dx) into wk. It only
     enters the velocity-product terms d2theta * x_dot^2, so advance() computes it once per
@@ -249,7 +240,7 @@ def curvatures(y, P, wk):
     wk[W_CURVATURE + 1] = (dp - d1) / _FD
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ca, sa, M, hvec, dm00, q_grav, g):
     """Add one rigid body's terms to M, the velocity-product force and gravity."""
     for i in range(1, 5):
@@ -263,7 +254,7 @@ def _body(k, m, inertia, r, z, jr, jz, ja, ar, az, aa, ca, sa, M, hvec, dm00, q_
     M[0, 0] += m * r * r + inertia * ca * ca
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _on_telescope(
     row,
     along,
@@ -304,7 +295,7 @@ def _on_telescope(
     return er + wr, ez + wz, acc_r, acc_z
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _solve_spd(M, b, x, n):
     """Solve M x = b for a symmetric positive definite M (Cholesky in place)."""
     for j in range(n):
@@ -329,7 +320,7 @@ def _solve_spd(M, b, x, n):
         x[i] = s / M[i, i]
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _friction_curve(v, P, base):
     """Steady-state friction g(v) = Fc + (Fs - Fc) exp(-(v / vs)^2): the Stribeck curve
     (Coulomb Fc, breakaway Fs, Stribeck velocity vs), Eq. 3.50-3.51 with stiction."""
@@ -343,7 +334,7 @@ def _friction_curve(v, P, base):
     return fc + (fs - fc) * math.exp(-r * r)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _slip_share(v, z, g, P, base):
     """alpha(z, v) of the elasto-plastic friction model (Dupont et al. 2002): 0 while the
     bristles are loaded below the breakaway deflection or being unloaded, so a force below it
@@ -361,7 +352,7 @@ def _slip_share(v, z, g, P, base):
     return 0.5 + 0.5 * math.sin(math.pi * (az - 0.5 * (z_ss + z_ba)) / (z_ss - z_ba))
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _bristle_rate(v, z, P, base):
     """dz/dt = v - alpha sigma0 |v| z / g(v), the bristle deflection's rate, and its
     derivative by v (alpha and g held): 1 while stuck, near 0 once sliding."""
@@ -374,7 +365,7 @@ def _bristle_rate(v, z, P, base):
     return v - k * abs(v), max(1.0 - k * (1.0 if v >= 0.0 else -1.0), 0.0)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _bristle_step(v, z, h, P, base):
     """z after a step h at velocity v, implicit in z (stable however fast the bristles relax)."""
     if P[base + K_SIGMA0] <= 0.0:
@@ -386,7 +377,7 @@ def _bristle_step(v, z, h, P, base):
     return (z + h * v) / (1.0 + h * a * P[base + K_SIGMA0] * abs(v) / g)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """Generalised accelerations qdd (and the payload's) at state y; fills wk and out.
 
@@ -717,7 +708,7 @@ def dynamics(y, P, U, h_imp, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     out[O_TENSION] = tension
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _any_eha(P):
     """Whether any cylinder is on an EHA: the valve plants skip every EHA branch."""
     on = 0.0
@@ -726,7 +717,7 @@ def _any_eha(P):
     return on > 0.5
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _comp(dp, p_set, dp_lam):
     """Pressure-compensated flow fraction for a supply margin dp (Eq. 2.1-2.5), and d/d(dp)."""
     if dp <= 0.0:
@@ -739,7 +730,7 @@ def _comp(dp, p_set, dp_lam):
     return 1.0, 0.0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _orifice(dp, k, dp_lam):
     """Turbulent orifice Q = k sqrt(dp), laminar (linear) below dp_lam; returns Q and dQ/ddp."""
     if dp >= dp_lam:
@@ -752,14 +743,14 @@ def _orifice(dp, k, dp_lam):
     return kl * dp, kl
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _series(k1, k2):
     if k1 <= 0.0 or k2 <= 0.0:
         return 0.0
     return k1 * k2 / math.sqrt(k1 * k1 + k2 * k2)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _opening(y, P, base):
     """Spool opening beyond the overlap, 0..1, and the direction (+1 P->A, -1 P->B, 0)."""
     s = y
@@ -770,7 +761,7 @@ def _opening(y, P, base):
     return 0.0, 0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _piston(y, P, c):
     """Position and velocity of cylinder c's piston (slew: rack travel r theta_s)."""
     if c == 0:
@@ -782,7 +773,7 @@ def _piston(y, P, c):
     return y[S_Q + 4], y[S_V + 4]
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def cbv_targets(y, P, c):
     """Counterbalance valve openings the pilot pressures ask for, Eq. 2.6-2.7 (0..1)."""
     base = P_CYL + c * PCYL_STRIDE
@@ -794,7 +785,7 @@ def cbv_targets(y, P, c):
     return ta, tb
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _spool_flow(op, direction, P, base):
     """Flow at a compensated spool opening op (0..1 beyond the overlap), as a share of Qmax:
     the valve's flow gain in that direction times its flow curve f(o) = (1 - k) o + k o^2,
@@ -805,7 +796,7 @@ def _spool_flow(op, direction, P, base):
     return gain * op * (1.0 - k + k * op)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _open_orifice(dp, p_set, dp_lam):
     """Flow share sqrt(dp / p_set) of a spool fed by a compensator with a lag (not capped at 1:
     a compensator that has not caught up lets more through), laminar below dp_lam; and d/d(dp)."""
@@ -817,13 +808,13 @@ def _open_orifice(dp, p_set, dp_lam):
     return math.sqrt(dp / p_set), 0.5 / math.sqrt(dp * p_set)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def chamber_flows(y, P, U, wk, out):
     """chamber_flows_of with the EHAs the parameters name (the offline reference's call)."""
     return chamber_flows_of(y, P, U, wk, out, _any_eha(P))
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def chamber_flows_of(y, P, U, wk, out, any_eha):
     """Net flow into each chamber (wk[W_FLOWS + 2c + side]) and its derivative with respect to
     the chamber pressure (wk[W_FLOWS + 8 + 2c + side], always <= 0), from the spools, CBVs,
@@ -919,7 +910,7 @@ def chamber_flows_of(y, P, U, wk, out, any_eha):
     return ps * pump_flow
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _volumes(y, P, c):
     base = P_CYL + c * PCYL_STRIDE
     x_c, v_c = _piston(y, P, c)
@@ -928,7 +919,7 @@ def _volumes(y, P, c):
     return va, vb, P[base + K_AREA_A] * v_c, -P[base + K_AREA_B] * v_c
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _valve_target(y, P, U, c, sb, base, h):
     """Where the spool is driven: the command through the electronics' ramp (a rate limit),
     then the hysteresis (a play of width w: the spool target moves only once the command has
@@ -946,7 +937,7 @@ def _valve_target(y, P, U, c, sb, base, h):
     return cmd
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """Advance the state by one fixed step h (see the module docstring for the scheme)."""
     if _any_eha(P):
@@ -955,19 +946,19 @@ def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
         substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """One step of a plant without EHAs: their branches are compiled out."""
     _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, False)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """One step of a plant with EHAs (plant_emulator.eha_kernel)."""
     _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, True)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, any_eha):
     """The step itself; ``any_eha`` is a constant of each caller."""
     dynamics(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
@@ -1058,7 +1049,7 @@ def _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, any_eha):
     y[S_TIME] += h
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """Continuous-time derivative of the whole state (for the offline reference solver)."""
     curvatures(y, P, wk)
@@ -1102,7 +1093,7 @@ def rates(y, P, U, dy, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     dy[S_TIME] = 1.0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """n sub-steps of h with the inputs U held: one controller tick in one call."""
     for c in range(N_CYL):
@@ -1119,7 +1110,7 @@ def advance(y, P, U, n, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
             substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def rigid_tip(y, P):
     """Where the tip would be with the flex spring undeflected (Eq. 2.73-2.75, exact linkage)."""
     c1, s1, _ = linkage_cs(y[S_Q + 1], P, P_MA, P_M_CONST)
@@ -1131,7 +1122,7 @@ def rigid_tip(y, P):
     return math.cos(y[S_Q]) * r, math.sin(y[S_Q]) * r, z
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def swing_in_slew_frame(alpha, beta, theta_s):
     """World-frame swing angles (Eq. 2.101) to the angles a boom-mounted IMU reports: alpha
     radial, beta tangential, in the slew frame."""

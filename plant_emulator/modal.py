@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from plant_emulator.kernel import njit
+from plant_emulator.jit import njit
 
 N = 5
 

@@ -13,7 +13,7 @@ import numpy as np
 
 # the channel names are the wire contract's
 from contracts.emulator import CHANNELS, PRESSURES, SPOOLS, STROKES
-from plant_emulator.kernel import njit
+from plant_emulator.jit import njit
 
 __all__ = ["SensorModel", "SensorSample"]
 _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
