@@ -104,7 +104,10 @@ class CanDevices:
         self.clock = clock
         self.valves = {v: ValveModule(s) for v, s in zip(VALVES, SECTIONS, strict=True)}
         # an EHA cylinder's drive takes the place of its valve section's command
-        self.drives = {a: DriveModule(a, a.capitalize()) for a in emu.drives.names}
+        # EHA servo drives, where the plant has them (an ideal-actuator plant has none)
+        drives = getattr(emu, "drives", None)
+        names = drives.names if drives is not None else ()
+        self.drives = {a: DriveModule(a, a.capitalize()) for a in names}
         self._rpm_max = emu.params.eha.w_max * 60.0 / (2.0 * math.pi) if self.drives else 1.0
         self._counters = Counters()
         self._tx_counter: dict[str, int] = {}
