@@ -18,10 +18,12 @@ cylinders:
          flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
   main: {deadband_out: 0.24, deadband_in: -0.22, flow_gain_out: 0.92, flow_gain_in: 1.08,
          flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
-  # knuckle: the in-stroke gain is set so the MIT gains converge as Paper B's laboratory
-  # ones did, z+ above A/Qmax and z- below it (measured: +14.6 % / -4.2 %; with 1.10 the
-  # progressive curve left z- above, +6.3 %)
-  knuckle: {deadband_out: 0.21, deadband_in: -0.31, flow_gain_out: 0.90, flow_gain_in: 1.25,
+  # knuckle: the in-stroke gain is calibrated so the MIT gains converge as Paper B's
+  # laboratory ones did, z+ above A/Qmax and z- below it, in a ratio other than the area
+  # ratio (measured, B1: +14.6 % / -12.3 %; B2 with the 20 % model error: z-/z+ 0.503 against
+  # 0.555). With 1.10 the progressive curve left z- above (+6.3 %); with 1.25 B2's ratio
+  # fell on the area ratio (0.552).
+  knuckle: {deadband_out: 0.21, deadband_in: -0.31, flow_gain_out: 0.90, flow_gain_in: 1.40,
             flow_progression: 0.3, leakage_lpm_at_100bar: 0.02}
   # Paper F Table 6 for the telescope's deadbands; gains as the knuckle's (assumption)
   telescope: {deadband_out: 0.33, deadband_in: -0.33, flow_gain_out: 0.90, flow_gain_in: 1.10,
