@@ -9,8 +9,8 @@ cylinders:
   # deadbands: Paper A Table 5, the ones identified on the laboratory crane, per direction.
   # flow gains: Paper B's laboratory MIT-rule gains converged above A/Qmax out-stroke and
   # below it in-stroke, in a ratio other than the area ratio (Sec. 6, Fig. 24): the valves
-  # deliver less than Qmax out and more in. assumption: -10 % / +10 % on the knuckle, a
-  # little less on the others (the seed identified only the knuckle).
+  # deliver less than Qmax out and more in. The knuckle's are calibrated to that (below);
+  # assumption: the others a little less far from 1 (the seed identified only the knuckle).
   # flow_progression: assumption: the progressive start of the flow curve that sectional
   # mobile valves publish (fine metering near the deadband); 0.3 gives 15 % less flow than
   # linear at half opening.
