@@ -103,6 +103,7 @@ from plant_emulator.layout import (
     U_REGEN_OK,
     U_VALVE,
 )
+from plant_emulator.orifice import orifice
 
 P_ATM = 1.0e5  # Pa: gauge to absolute for the accumulator's gas
 W_FRICTION_SMOOTH = 1.0  # rad/s: the motor's friction torque is smoothed over this speed
@@ -115,16 +116,13 @@ X_STRIDE = 8
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _orifice(dp, k, dp_lam):
-    """Turbulent orifice k sqrt(dp), laminar below dp_lam; returns Q and dQ/ddp (>= 0)."""
-    if dp >= dp_lam:
-        s = math.sqrt(dp)
-        return k * s, 0.5 * k / s
-    if dp <= -dp_lam:
-        s = math.sqrt(-dp)
-        return -k * s, 0.5 * k / s
-    kl = k / math.sqrt(dp_lam)
-    return kl * dp, kl
+def _relief(p, p_rv, k_rv, pacc):
+    """A relief valve from pressure p to the accumulator, linear above its setting p_rv:
+    the flow, its derivative by p and the power it dissipates."""
+    if p <= p_rv:
+        return 0.0, 0.0, 0.0
+    q = k_rv * (p - p_rv)
+    return q, k_rv, q * (p - pacc)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
@@ -249,8 +247,8 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
     p1, p2, pacc = y[s + E_P1], y[s + E_P2], y[s + E_PACC]
     loss = 0.0
     # poppet valves: line 1 <-> chamber a, line 2 <-> chamber b
-    q_a, d_a = _orifice(p1 - pa, y[s + E_PVA] * P[e + H_K_PV], dp_lam)
-    q_b, d_b = _orifice(p2 - pb, y[s + E_PVB] * P[e + H_K_PV], dp_lam)
+    q_a, d_a = orifice(p1 - pa, y[s + E_PVA] * P[e + H_K_PV], dp_lam)
+    q_b, d_b = orifice(p2 - pb, y[s + E_PVB] * P[e + H_K_PV], dp_lam)
     loss += q_a * (p1 - pa) + q_b * (p2 - pb)
     qa_in, dqa = q_a, -d_a
     qb_in, dqb = q_b, -d_b
@@ -268,39 +266,35 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
     # relief valves: each chamber and each line to the accumulator, linear above the setting
     p_rv = P[e + H_P_RELIEF]
     k_rv = P[e + H_K_RELIEF]
-    if pa > p_rv:
-        q = k_rv * (pa - p_rv)
-        qa_in -= q
-        dqa -= k_rv
-        qacc += q
-        loss += q * (pa - pacc)
-    if pb > p_rv:
-        q = k_rv * (pb - p_rv)
-        qb_in -= q
-        dqb -= k_rv
-        qacc += q
-        loss += q * (pb - pacc)
-    if p1 > p_rv:
-        q = k_rv * (p1 - p_rv)
-        q1 -= q
-        dq1 -= k_rv
-        qacc += q
-        loss += q * (p1 - pacc)
-    if p2 > p_rv:
-        q = k_rv * (p2 - p_rv)
-        q2 -= q
-        dq2 -= k_rv
-        qacc += q
-        loss += q * (p2 - pacc)
+    q, d, lost = _relief(pa, p_rv, k_rv, pacc)
+    qa_in -= q
+    dqa -= d
+    qacc += q
+    loss += lost
+    q, d, lost = _relief(pb, p_rv, k_rv, pacc)
+    qb_in -= q
+    dqb -= d
+    qacc += q
+    loss += lost
+    q, d, lost = _relief(p1, p_rv, k_rv, pacc)
+    q1 -= q
+    dq1 -= d
+    qacc += q
+    loss += lost
+    q, d, lost = _relief(p2, p_rv, k_rv, pacc)
+    q2 -= q
+    dq2 -= d
+    qacc += q
+    loss += lost
     # POCVs (both ways once piloted open) and check valves (accumulator -> line only)
     k_cv = P[e + H_K_CV]
     cv_crack = P[e + H_CV_CRACK]
     for j in range(2):
         pj = p1 if j == 0 else p2
         o = y[s + (E_POCV1 if j == 0 else E_POCV2)]
-        q, d = _orifice(pacc - pj, o * P[e + H_K_POCV], dp_lam)
+        q, d = orifice(pacc - pj, o * P[e + H_K_POCV], dp_lam)
         if pacc - pj > cv_crack:
-            qc, dc = _orifice(pacc - pj - cv_crack, k_cv, dp_lam)
+            qc, dc = orifice(pacc - pj - cv_crack, k_cv, dp_lam)
             q += qc
             d += dc
         loss += q * (pacc - pj)

@@ -173,6 +173,7 @@ from plant_emulator.layout import (
     U_VALVE,
     U_WINCH,
 )
+from plant_emulator.orifice import orifice
 
 # work-array layout (wk): what dynamics() leaves for the rest of the sub-step
 W_ALPHA_DD = 0
@@ -731,19 +732,6 @@ def _comp(dp, p_set, dp_lam):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
-def _orifice(dp, k, dp_lam):
-    """Turbulent orifice Q = k sqrt(dp), laminar (linear) below dp_lam; returns Q and dQ/ddp."""
-    if dp >= dp_lam:
-        s = math.sqrt(dp)
-        return k * s, 0.5 * k / s
-    if dp <= -dp_lam:
-        s = math.sqrt(-dp)
-        return -k * s, 0.5 * k / s
-    kl = k / math.sqrt(dp_lam)
-    return kl * dp, kl
-
-
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _series(k1, k2):
     if k1 <= 0.0 or k2 <= 0.0:
         return 0.0
@@ -889,7 +877,7 @@ def chamber_flows_of(y, P, U, wk, out, any_eha):
                     k_eff = _series(k1, y[sb + (C_CBVA if side == 0 else C_CBVB)] * k_cbv_full)
                 else:
                     k_eff = k1
-                q_out, dq_out = _orifice(p - p_tank, k_eff, dp_lam)
+                q_out, dq_out = orifice(p - p_tank, k_eff, dp_lam)
                 q = -q_out
                 dq = -dq_out
             wk[W_FLOWS + 2 * c + side] = q
