@@ -31,6 +31,30 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+EMULATOR_START_S = 300.0  # a fresh checkout compiles the kernel first: 15-60 s on the dev VM
+
+
+def _wait_for_emulator(endpoint: str, emu: subprocess.Popen) -> bool:
+    """Wait until the emulator node announces itself (it does once its kernel is compiled,
+    which on a fresh checkout takes a while), so the runtime's own 30 s wait for its plant
+    is not spent on the compiler."""
+    import zenoh
+
+    from config.bus import key, zenoh_config
+
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    try:
+        deadline = time.monotonic() + EMULATOR_START_S
+        alive = f"{key('hmf1', 'emulator')}/alive"
+        while not list(session.liveliness().get(alive, timeout=0.5)):
+            if time.monotonic() > deadline or emu.poll() is not None:
+                return False
+            time.sleep(0.5)
+        return True
+    finally:
+        session.close()
+
+
 def _crane(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "runtime.cli", *args], capture_output=True, text=True, **kw
@@ -56,6 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         ],
         stdout=subprocess.DEVNULL,
     )
+    print("  waiting for the emulator node (a fresh checkout first compiles its kernel)")
+    if not _wait_for_emulator(emu_ep, emu):
+        print("crane demo: the emulator node did not come up", file=sys.stderr)
+        emu.kill()
+        return 1
     run = subprocess.Popen(
         [
             sys.executable,
