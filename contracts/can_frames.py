@@ -148,6 +148,11 @@ CW_ENABLE_OPERATION = 1 << 3
 CW_FAULT_RESET = 1 << 7
 CW_LOAD_HOLDING_OPEN = 1 << 11  # manufacturer-specific: open the load-holding poppets
 CW_OPERATE = CW_SWITCH_ON | CW_ENABLE_VOLTAGE | CW_QUICK_STOP | CW_ENABLE_OPERATION
+# the CiA 402 state machine's commands a controller walks through to enable a drive:
+# shutdown (power stage off, holding brake on) -> switch on -> enable operation
+CW_SHUTDOWN = CW_ENABLE_VOLTAGE | CW_QUICK_STOP
+CW_SWITCH_ON_CMD = CW_SHUTDOWN | CW_SWITCH_ON
+ENABLE_SEQUENCE = (CW_SHUTDOWN, CW_SWITCH_ON_CMD, CW_OPERATE)
 SW_OPERATION_ENABLED = 1 << 2
 SW_FAULT = 1 << 3
 SW_LH_OPEN = 1 << 8
@@ -162,6 +167,13 @@ DRIVE_FAULT_CODES = {
     7: "command timeout",
 }
 DRIVE_TIMEOUT = 7
+DRIVE_ACTUATORS = tuple(s.lower() for s in DRIVE_SECTIONS)  # the cylinders that may have one
+NMT_BOOT_UP, NMT_OPERATIONAL = 0, 5
+
+
+def drive_fault_text(code: int) -> str:
+    """A drive's fault code as the operator reads it (the sim HAL's words for codes 1-6)."""
+    return DRIVE_FAULT_CODES.get(code, f"fault code {code}")
 
 
 def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:

@@ -28,6 +28,7 @@ __all__ = [
     "HalError",
     "Quality",
     "Reading",
+    "drive_setpoint",
     "plausible_ranges",
 ]
 
@@ -193,6 +194,22 @@ class HalContext:
     period_s: float = 0.01
     zenoh_extra: Mapping | None = None
     crane: Any = None
+
+
+def drive_setpoint(commands: Mapping[str, float], actuator: str) -> tuple[float, bool]:
+    """What a chain asks of an EHA drive: (speed share -1..1, open the load-holding poppets).
+
+    The one reading of a chain's outputs for every HAL, so one controller config runs on all:
+    the actuator's valve slot is the drive's speed set-point as a share of its maximum speed
+    (clamped; not a finite number: 0), ``lh_<actuator>`` >= 0.5 opens the poppets (anything
+    else, NaN included, keeps them shut)."""
+    try:
+        u = float(commands.get(actuator, 0.0))
+        lh = float(commands.get(f"lh_{actuator}", 0.0))
+    except (TypeError, ValueError):
+        return 0.0, False
+    u = min(max(u, -1.0), 1.0) if math.isfinite(u) else 0.0
+    return u, lh >= 0.5
 
 
 class HalError(RuntimeError):

@@ -10,6 +10,16 @@ storm: one per frame) is counted, not appended again, so ``faults`` and the faul
 a few short strings and each frame costs a dict lookup. A sensor channel with no frame for
 ``stale_periods`` of its periods reads as MISSING. ``safe_state()`` never raises: a send that
 fails is counted, and the valves' own command timeout takes them to neutral.
+
+EHA servo drives (``drives``, from the config: a bus HAL cannot ask the plant): a DriveCmd to
+each every tick, read from the chain's outputs as the sim HAL reads them (the valve slot the
+speed share of ``max_rpm``, ``lh_<axis>`` the load-holding poppets), walking the CiA 402
+enable sequence; their cylinders get no ValveCmd (they have no valve section). DriveStatus,
+DriveStatus2 and heartbeats are checked like sensor frames (``health()["drive_<axis>"]``) and
+kept in ``drive_state``. Faults: a fault code or the status word's fault bit, a DC-link voltage
+above ``dc_link_max_v``, a drive that stops reporting or never appears, restarts or leaves
+NMT operational, and a drive on the bus that the config does not list. ``safe_state()``
+sends shutdown (power stage off, brake on, poppets shut); ``reset()`` a fault reset.
 """
 
 from __future__ import annotations
@@ -17,26 +27,61 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
 
 from config import ConfigError, Section
 from contracts.can_frames import (
+    CW_FAULT_RESET,
+    CW_LOAD_HOLDING_OPEN,
+    CW_OPERATE,
+    CW_SHUTDOWN,
+    DRIVE_SECTIONS,
+    ENABLE_SEQUENCE,
     FAULT_CODES,
     IMU_QUALITY,
+    NMT_BOOT_UP,
+    NMT_OPERATIONAL,
     SECTIONS,
     SENSOR_SIGNALS,
+    SW_FAULT,
     VALVE_NAMES,
     VALVE_STATE,
     Counters,
     FrameError,
     MessageMap,
+    drive_fault_text,
     open_bus,
 )
-from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
+from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading, drive_setpoint
+from io_drivers.factory import DRIVE_KEYS, DriveOptions, drive_options
 
 CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error class "bus off"
+# every drive's messages, configured or not: a drive the config does not list is a fault
+_DRIVE_MESSAGES = {
+    f"{kind}_{sec}": sec.lower()
+    for sec in DRIVE_SECTIONS
+    for kind in ("DriveStatus", "DriveStatus2", "Heartbeat_Drive")
+}
+
+
+@dataclass
+class DriveState:
+    """What one EHA drive last reported (NaN, -1: nothing yet), and when (ns, 0: never)."""
+
+    status_word: int = -1
+    speed_rpm: float = math.nan
+    torque_nm: float = math.nan
+    dc_link_v: float = math.nan
+    fault_code: int = 0
+    load_holding: int = 0  # bit 0 poppet A, bit 1 poppet B open (the position monitors)
+    nmt: int = -1
+    first_rx_ns: int = 0
+    status_rx_ns: int = 0
+    status2_rx_ns: int = 0
+    heartbeat_rx_ns: int = 0
 
 
 class CanHal:
@@ -50,6 +95,7 @@ class CanHal:
         max_frames_per_read: int = 1000,
         clock: Callable[[], int] = time.monotonic_ns,
         log: str | None = None,
+        drives: DriveOptions | None = None,
     ) -> None:
         self.bus = bus
         # every frame in and out, in python-can's candump-style .log format (or .asc, .blf)
@@ -73,7 +119,21 @@ class CanHal:
             self._by_message.setdefault(msg, []).append(ch)
         self._counters = Counters()
         self._tx_counter: dict[str, int] = {}
-        self._status_rx_ns = dict.fromkeys(VALVE_NAMES, 0)
+        self.drive_opts = drives or DriveOptions()
+        self.drive_state = {a: DriveState() for a in self.drive_opts.names}
+        for a in self.drive_opts.names:  # both drive status messages count here
+            self._health[f"drive_{a}"] = ChannelHealth(period_s=self.mm.cycle_s("DriveStatus_Main"))
+        self._enable_step = dict.fromkeys(self.drive_opts.names, 0)
+        self._drive_periods = (
+            self.mm.cycle_s("DriveStatus_Main"),
+            self.mm.cycle_s("DriveStatus2_Main"),
+            self.mm.cycle_s("Heartbeat_Drive_Main") or 0.1,
+        )
+        # a cylinder on a drive has no valve section: neither commanded nor watched
+        self._valve_sections = [
+            (v, s) for v, s in zip(VALVE_NAMES, SECTIONS, strict=True) if v not in self.drive_state
+        ]
+        self._status_rx_ns = {v: 0 for v, _ in self._valve_sections}
         self._status_period = self.mm.cycle_s("ValveStatus_Main")
         self.valve_state = dict.fromkeys(VALVE_NAMES, "unknown")
         self.frames = 0  # every frame read: = accepted + rejected + error_frames
@@ -96,8 +156,15 @@ class CanHal:
         except Exception as exc:  # a frame nothing above foresaw: rejected, never raised
             self.rejected += 1
             name = self.mm.name_of(getattr(msg, "arbitration_id", -1))
-            for ch in self._by_message.get(name, ()):
-                self._health[ch].reject(f"internal: {type(exc).__name__}")
+            self._reject(name, f"internal: {type(exc).__name__}")
+
+    def _reject(self, name: str | None, reason: str) -> None:
+        """Count a rejected frame against the channels (or the drive) its message feeds."""
+        for ch in self._by_message.get(name, ()):
+            self._health[ch].reject(reason)
+        h = self._health.get(f"drive_{_DRIVE_MESSAGES.get(name)}")
+        if h is not None:
+            h.reject(reason)
 
     def _take(self, msg: can.Message, now: int) -> None:
         if msg.is_error_frame:
@@ -114,13 +181,16 @@ class CanHal:
             if exc.reason == "unknown_id":
                 self.unknown_frames += 1
                 return
-            for ch in self._by_message.get(self.mm.name_of(msg.arbitration_id), ()):
-                self._health[ch].reject(exc.reason)
+            self._reject(self.mm.name_of(msg.arbitration_id), exc.reason)
             return
         if "AliveCounter" in sig and not self._counters.check(name, int(sig["AliveCounter"])):
             self.rejected += 1
-            for ch in self._by_message.get(name, ()):
-                self._health[ch].reject("counter")
+            self._reject(name, "counter")
+            return
+        drive = _DRIVE_MESSAGES.get(name)
+        if drive is not None:
+            self._take_drive(drive, name, sig, now)
+            self.accepted += 1
             return
         if name.startswith("ValveStatus_"):
             valve = VALVE_NAMES[SECTIONS.index(name.removeprefix("ValveStatus_"))]
@@ -140,6 +210,60 @@ class CanHal:
             if ch in IMU_QUALITY:
                 self._quality_flag[ch] = Quality(int(sig[IMU_QUALITY[ch]]))
         self.accepted += 1
+
+    def _take_drive(self, a: str, name: str, sig: dict, now: int) -> None:
+        """One valid frame of drive ``a``: its state, and the faults it reports."""
+        d = self.drive_state.get(a)
+        if d is None:  # the crane has a drive the controller does not command
+            self._fault(f"drive {a} is on the bus but not in this HAL's drives")
+            return
+        d.first_rx_ns = d.first_rx_ns or now
+        if name.startswith("Heartbeat_"):
+            nmt = int(sig["NmtState"])
+            if nmt == NMT_BOOT_UP and d.nmt == NMT_OPERATIONAL:
+                self._fault(f"drive {a} restarted")  # its state (enable, faults) is lost
+            elif nmt not in (NMT_BOOT_UP, NMT_OPERATIONAL):
+                self._fault(f"drive {a} not operational (NMT state {nmt})")
+            d.nmt, d.heartbeat_rx_ns = nmt, now
+            return
+        h = self._health[f"drive_{a}"]
+        h.received += 1
+        h.last_rx_ns = now
+        if name.startswith("DriveStatus2_"):
+            d.dc_link_v = float(sig["DcLinkVoltage"])
+            d.fault_code = int(sig["FaultCode"])
+            d.load_holding = int(sig["LoadHolding"])
+            d.status2_rx_ns = now
+            if d.fault_code:
+                self._fault(f"drive {a}: {drive_fault_text(d.fault_code)}")
+            if d.dc_link_v > self.drive_opts.dc_link_max_v:
+                self._fault(
+                    f"drive {a}: DC-link overvoltage (above {self.drive_opts.dc_link_max_v:g} V)"
+                )
+        else:
+            d.status_word = int(sig["StatusWord"])
+            d.speed_rpm = float(sig["ActualVelocity"])
+            d.torque_nm = float(sig["Torque"])
+            d.status_rx_ns = now
+            if d.status_word & SW_FAULT:
+                self._fault(f"drive {a} reports a fault in its status word")
+
+    def _watch_drives(self, now: int) -> None:
+        """A drive that never appears, or stops sending a status or its heartbeat, is a
+        fault: its commands may not arrive either, and nothing says it holds the load."""
+        k = self.stale_periods * 1e9
+        for a, d in self.drive_state.items():
+            if not d.first_rx_ns:
+                if now - self._opened_ns > self.drive_opts.boot_s * 1e9:
+                    self._fault(f"drive {a} is not on the bus")
+                continue
+            p_st, p_st2, p_hb = self._drive_periods
+            if now - (d.status_rx_ns or d.first_rx_ns) > k * p_st:
+                self._fault(f"drive {a} stopped reporting its status")
+            if now - (d.status2_rx_ns or d.first_rx_ns) > k * p_st2:
+                self._fault(f"drive {a} stopped reporting its DC link and faults")
+            if now - (d.heartbeat_rx_ns or d.first_rx_ns) > k * p_hb:
+                self._fault(f"drive {a} heartbeat missing")
 
     def read(self) -> Reading:
         now = self.clock()
@@ -172,6 +296,8 @@ class CanHal:
             for v, rx in self._status_rx_ns.items():
                 if now - rx > limit:
                     self._fault(f"valve {v} stopped reporting")
+        if self.drive_state:
+            self._watch_drives(now)
         return Reading(values, ages, quality)
 
     # ---- transmit ----
@@ -191,16 +317,34 @@ class CanHal:
 
     def write(self, commands: Mapping[str, float]) -> None:
         ok = True
-        for valve, section in zip(VALVE_NAMES, SECTIONS, strict=True):
+        for valve, section in self._valve_sections:
             u = float(commands.get(valve, 0.0))
             if self._disabled or not math.isfinite(u):
                 u, mode = 0.0, 0
             else:
                 u, mode = min(max(u, -1.0), 1.0), 1
             ok &= self._send(f"ValveCmd_{section}", {"Setpoint": round(u, 3), "Mode": mode})
+        for a in self.drive_state:
+            ok &= self._send(f"DriveCmd_{a.capitalize()}", self._drive_command(commands, a))
         self._tx_failing = 0 if ok else self._tx_failing + 1
         if self._tx_failing >= self.tx_fail_ticks:
             self._fault(f"CAN transmit queue full for {self.tx_fail_ticks} ticks")
+
+    def _drive_command(self, commands: Mapping[str, float], a: str) -> dict:
+        """Drive ``a``'s DriveCmd signals: disabled (shutdown: power stage off, brake on,
+        poppets shut) in safe state; else the next step of the CiA 402 enable sequence and,
+        once operating, the speed and the load-holding bit the chain asks for."""
+        if self._disabled:
+            self._enable_step[a] = 0
+            return {"TargetVelocity": 0, "ControlWord": CW_SHUTDOWN}
+        step = self._enable_step[a]
+        self._enable_step[a] = min(step + 1, len(ENABLE_SEQUENCE) - 1)
+        cw = ENABLE_SEQUENCE[step]
+        if cw != CW_OPERATE:
+            return {"TargetVelocity": 0, "ControlWord": cw}
+        u, lh = drive_setpoint(commands, a)
+        rpm = round(u * self.drive_opts.max_rpm)
+        return {"TargetVelocity": rpm, "ControlWord": cw | (CW_LOAD_HOLDING_OPEN if lh else 0)}
 
     def safe_state(self) -> None:
         """Every valve to neutral and disabled, now; stays so until ``reset()``. Never raises:
@@ -212,12 +356,18 @@ class CanHal:
             self._fault(f"CAN safe state not sent: {type(exc).__name__}")
 
     def reset(self) -> None:
-        """Clear latched HAL faults and the valves' latched faults (ValveReset to all)."""
+        """Clear latched HAL faults, the valves' latched faults (ValveReset to all) and the
+        drives' (a fault reset, CiA 402 bit 7; the next writes walk the enable sequence)."""
         self.faults.clear()
         self.error_frames = 0
         self._tx_failing = 0
         self._disabled = False
         self._send("ValveReset", {"Section": 15})
+        for a in self.drive_state:
+            self._enable_step[a] = 0
+            self._send(
+                f"DriveCmd_{a.capitalize()}", {"TargetVelocity": 0, "ControlWord": CW_FAULT_RESET}
+            )
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health
@@ -230,6 +380,9 @@ class CanHal:
             "unknown_frames": self.unknown_frames,
             "error_frames": self.error_frames,
             "tx_errors": self.tx_errors,
+            **{
+                f"drive_{a}_rejected": self._health[f"drive_{a}"].rejected for a in self.drive_state
+            },
         }
 
     def close(self) -> None:
@@ -255,6 +408,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
             "max_error_frames",
             "tx_fail_ticks",
             "log",
+            *DRIVE_KEYS,
         )
     )
     interface, channel = c.string("interface"), c.string("channel")
@@ -275,12 +429,19 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
     max_err = c.integer("max_error_frames", 1, lo=1)
     tx_fail = c.integer("tx_fail_ticks", 3, lo=1)
     log = c.string("log", None) if c.has("log") else None
+    drives = drive_options(c)
     try:
         bus = open_bus(interface, channel, **options)
     except TypeError as exc:  # an option this interface does not take
         raise c.error("options", f"not accepted by interface {interface!r}: {exc}") from None
     return CanHal(
-        bus, mm, stale_periods=stale, max_error_frames=max_err, tx_fail_ticks=tx_fail, log=log
+        bus,
+        mm,
+        stale_periods=stale,
+        max_error_frames=max_err,
+        tx_fail_ticks=tx_fail,
+        log=log,
+        drives=drives,
     )
 
 

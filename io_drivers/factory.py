@@ -9,9 +9,10 @@ section and raises a ConfigError naming the file and the key before it opens any
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from importlib.metadata import entry_points
 
-from config import Section
+from config import Section, show
 from contracts.hal import Hal, HalContext
 
 GROUP = "crane_runtime.hal"
@@ -35,3 +36,48 @@ def make_hal(sec: Section, ctx: HalContext | None = None) -> Hal:
             "(the sim backend needs pip install 'crane-runtime[emulator]')",
         ) from None
     return build(sec, ctx or HalContext())
+
+
+# the cylinders an EHA may drive (contracts/crane.dbc has DriveCmd_Main and DriveCmd_Knuckle)
+DRIVE_AXES = ("main", "knuckle")
+DRIVE_KEYS = ("drives", "drive_max_rpm", "dc_link_max_v", "drive_boot_s")
+
+
+@dataclass(frozen=True)
+class DriveOptions:
+    """The EHA servo drives a bus HAL talks to: the crane's, told by its config (a bus HAL
+    cannot ask the plant, and a drive it does not expect must be a fault, not ignored).
+
+    ``max_rpm``: the drives' speed limit, the chain's speed share 1 (the plant's
+    ``eha.drive.max_speed_rpm``); ``dc_link_max_v``: above this DC-link voltage the HAL
+    faults, whatever the drive says; ``boot_s``: how long a drive may take to appear."""
+
+    names: tuple[str, ...] = ()
+    max_rpm: float = 3000.0
+    dc_link_max_v: float = 800.0
+    boot_s: float = 2.0
+
+
+def drive_options(sec: Section) -> DriveOptions:
+    """``drives: [main, knuckle]`` and its companions in a CAN or Zenoh HAL section; errors
+    name the file and the key. Absent: no drives (a valve-controlled crane)."""
+    names = sec.raw("drives", [])
+    if names is None:
+        names = []
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise sec.error("drives", f"expected a list of cylinder names, got {show(names)}")
+    for n in names:
+        if n not in DRIVE_AXES:
+            raise sec.error(
+                "drives", f"{show(n)} has no EHA drive (drives: {', '.join(DRIVE_AXES)})"
+            )
+    if len(set(names)) != len(names):
+        raise sec.error("drives", f"a drive is listed twice: {show(names)}")
+    d = DriveOptions()
+    return DriveOptions(
+        names=tuple(names),
+        # the DBC's TargetVelocity reaches 6000 rpm
+        max_rpm=sec.number("drive_max_rpm", d.max_rpm, lo=0.0, hi=6000.0, lo_open=True),
+        dc_link_max_v=sec.number("dc_link_max_v", d.dc_link_max_v, lo=0.0, hi=1000.0, lo_open=True),
+        boot_s=sec.number("drive_boot_s", d.boot_s, lo=0.0, hi=600.0, lo_open=True),
+    )

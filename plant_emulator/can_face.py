@@ -5,8 +5,10 @@ delay, then a boot-up heartbeat and a heartbeat every 100 ms; a status frame at 
 commands checked (length, checksum, counter, range) and a bad one ignored and counted; once
 commands have started, when valid ones stop for ``command_timeout_s`` (default 0.1 s) the
 spool goes to neutral and a fault is latched until a ValveReset frame (after which the
-watchdog re-arms with the next command). Sensors send at their DBC rates. Faults to inject:
-a sensor that stops, error frames (bus-off), a valve that stops reporting.
+watchdog re-arms with the next command). Sensors send at their DBC rates. EHA servo drives
+(where the plant has them) take their cylinder's valve command and follow the same rules.
+Faults to inject: a sensor that stops, error frames (bus-off), a valve or a drive that stops
+reporting (a drive's own faults: ``emu.drive_fault``, ``emu.regeneration_blocked`` ...).
 """
 
 from __future__ import annotations
@@ -84,6 +86,7 @@ class DriveModule:
     commands: int = 0
     rejected: int = 0
     timeouts: int = 0
+    silent: bool = False  # fault injection: stops reporting (status and heartbeat)
 
 
 class CanDevices:
@@ -128,6 +131,12 @@ class CanDevices:
     def silence_valve(self, valve: str, silent: bool = True) -> None:
         self.valves[valve].silent = silent
 
+    def silence_drive(self, actuator: str, silent: bool = True) -> None:
+        """The drive stops sending its status frames and heartbeat (it keeps driving)."""
+        if actuator not in self.drives:
+            raise ValueError(f"no EHA drive on {actuator!r} (drives: {', '.join(self.drives)})")
+        self.drives[actuator].silent = silent
+
     def send_error_frames(self, n: int = 1) -> None:
         self._error_frames += n
 
@@ -155,8 +164,13 @@ class CanDevices:
                 name, sig = self.mm.decode(msg)
             except Exception:  # FrameError, or anything cantools makes of a hostile frame
                 self.bad_frames += 1
-                if self.mm.name_of(msg.arbitration_id) in {f"ValveCmd_{s}" for s in SECTIONS}:
+                name = self.mm.name_of(msg.arbitration_id) or ""
+                if name in {f"ValveCmd_{s}" for s in SECTIONS}:
                     self.valves[VALVES[msg.arbitration_id - 0x200]].rejected += 1
+                elif name.startswith("DriveCmd_"):
+                    d = self.drives.get(name.removeprefix("DriveCmd_").lower())
+                    if d is not None:
+                        d.rejected += 1
                 continue
             if name.startswith("ValveCmd_"):
                 v = self.valves[VALVES[SECTIONS.index(name.removeprefix("ValveCmd_"))]]
@@ -245,7 +259,7 @@ class CanDevices:
         self._send_drives(ms)
         if ms % 100 == 0:
             for d in self.drives.values():
-                if d.booted:
+                if d.booted and not d.silent:
                     self._send(f"Heartbeat_Drive_{d.section}", {"NmtState": 5})
             for node, msg in HEARTBEATS.items():
                 if node.startswith("Valve_") and (
@@ -261,7 +275,7 @@ class CanDevices:
 
     def _send_drives(self, ms: int) -> None:
         for a, d in self.drives.items():
-            if not d.booted:
+            if not d.booted or d.silent:
                 continue
             st = self.emu.drive_status(a)
             word = st["status_word"] | (SW_FAULT if d.timed_out else 0)

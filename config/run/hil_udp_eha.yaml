@@ -1,0 +1,20 @@
+# HIL of Paper D's EHA crane without kernel CAN: `sudo crane hil --netns --plant eha
+# --config config/run/hil_udp_eha.yaml --path config/paths/reproduce_c1.yaml`. As
+# hil_udp.yaml (run it only in the private network namespace), with the EHA controller and the
+# main and knuckle cylinders on servo drives (DriveCmd/DriveStatus, contracts/crane.dbc): the
+# controller's u_main/u_knuckle are the drives' speed as a share of drive_max_rpm (the eha
+# plant's eha.drive.max_speed_rpm), lh_main/lh_knuckle their load-holding poppets.
+controller: ../controllers/eha_anti_swing_2d.yaml
+crane_id: hmf1
+clock: realtime
+hal:
+  backend: can
+  can:
+    interface: udp_multicast
+    channel: 239.74.163.2
+    options: {port: 43113}
+    stale_periods: 50  # as hil_udp.yaml: this shared VM stalls processes for up to 250 ms
+    drives: [main, knuckle]
+    drive_max_rpm: 3000
+    dc_link_max_v: 800  # the drives' own overvoltage trip (plant eha: eha.drive.overvoltage)
+scheduler: {overrun_policy: catch_up, max_consecutive_overruns: 100}
