@@ -33,6 +33,8 @@ class SimHal:
         self.faults = Faults()  # nothing here fails on its own; bounded like every HAL's
         self._health = {ch: ChannelHealth(period_s=emu.params.tick_s) for ch in CHANNELS}
         self._cmd = [0.0] * len(VALVES)
+        self._neutral = [0.0] * len(VALVES)
+        self._lh_keys = [(a, f"lh_{a}") for a in emu.drives.names]
         self._disabled = False
         self._steps = 0
         self._reads = 0  # every read receives every channel: health() counts from this
@@ -50,16 +52,21 @@ class SimHal:
         return Reading(dict(zip(CHANNELS, s.array.tolist(), strict=True)), dict(self._fresh), q)
 
     def write(self, commands: Mapping[str, float]) -> None:
-        cmd, get, off = self._cmd, commands.get, self._disabled
-        for i, v in enumerate(VALVES):
-            u = float(get(v, 0.0))
-            ok = not off and math.isfinite(u)
-            cmd[i] = (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if ok else 0.0
-        for a in self.emu.drives.names:  # EHA drives: enable, and the load-holding signal
-            lh = float(commands.get(f"lh_{a}", 0.0))
-            on = not self._disabled
-            self.emu.drive_command(a, enable=on, load_holding=on and lh >= 0.5)
-        self.sample, self.truth = self.emu.step(self._cmd)
+        cmd, get, isfinite = self._cmd, commands.get, math.isfinite
+        if self._disabled:
+            cmd[:] = self._neutral
+        else:
+            for i, v in enumerate(VALVES):
+                u = float(get(v, 0.0))
+                cmd[i] = (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if isfinite(u) else 0.0
+        emu = self.emu
+        drives = emu.drives
+        on = not self._disabled
+        for a, key in self._lh_keys:  # EHA drives: enable, and the load-holding signal
+            lh = float(get(key, 0.0))
+            # the drives' own call, not emu.drive_command: these names are the plant's EHAs
+            drives.command(emu.y, emu.U, a, on, on and lh >= 0.5)
+        self.sample, self.truth = emu.step(cmd)
         self._steps += 1
         for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
             self.faults.add(f"drive {a}: {eha_fault_text(code)}")

@@ -3,6 +3,28 @@ fast-math flags, for both kernels."""
 
 from __future__ import annotations
 
+import sys
+
+# Two optional probes numba makes when it first loads a compiled function: scipy's BLAS (for
+# np.dot and np.linalg in compiled code; 0.12 s of start-up) and cffi (0.05 s). No kernel uses
+# either (plain loops, no LAPACK: plant_emulator.modal), so the modules that probe are imported
+# with the two hidden, and the probes find nothing; both import normally afterwards.
+_SKIPPED_PROBES = ("scipy.linalg.cython_blas", "cffi")
+
+
+def _import_numba_without_probes() -> None:
+    hidden = [m for m in _SKIPPED_PROBES if m not in sys.modules]
+    for m in hidden:
+        sys.modules[m] = None  # type: ignore[assignment]  # "import m" raises ImportError
+    try:
+        import numba.core.typing.cffi_utils
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        for m in hidden:
+            if sys.modules.get(m, 0) is None:
+                del sys.modules[m]
+
+
 try:
     from numba import njit
 except ImportError:  # pragma: no cover - the same code runs as plain Python
@@ -11,6 +33,9 @@ except ImportError:  # pragma: no cover - the same code runs as plain Python
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
+
+else:
+    _import_numba_without_probes()
 
 
 # Fast-math without the flags that change results (contraction into FMAs, reassociation,

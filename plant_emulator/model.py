@@ -41,10 +41,10 @@ class GroundTruth:
         self._y = y
         self._out = out
         self._P = P
-        self.t = float(y[L.S_TIME])
-        self.alpha, self.beta = swing_in_slew_frame(
-            float(y[L.S_ALPHA]), float(y[L.S_BETA]), float(y[L.S_Q])
-        )
+        # one tolist, not three numpy scalar reads and float() calls: this runs every tick
+        t, q0, alpha, beta = y[_TRUTH_SCALARS].tolist()
+        self.t = t
+        self.alpha, self.beta = K.swing_in_slew_frame(alpha, beta, q0)
 
     @cached_property
     def actuators(self) -> dict[str, float]:
@@ -197,6 +197,7 @@ def _raw_index() -> np.ndarray:
 
 
 _RAW_INDEX = _raw_index()
+_TRUTH_SCALARS = np.array([L.S_TIME, L.S_Q, L.S_ALPHA, L.S_BETA])
 _IMU_ALPHA = CHANNELS.index("imu_alpha")
 _IMU_BETA = CHANNELS.index("imu_beta")
 DEFAULT_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
@@ -275,6 +276,7 @@ class CraneEmulator:
         self.sensors = SensorModel(p, seed=int(p.sensors.get("seed", 0)))
         self._gust_ticks = 0
         self._gust = (0.0, 0.0, 0.0)
+        self._gust_on = False  # the gust's force is in U (cleared the tick after it ends)
         self.reset(payload_mass=min(max(p.payload_mass, payload_range[0]), payload_range[1]))
         # compile the per-tick kernel now (on a copy of the state), so the first step() is a
         # normal tick and a node announces itself only once it can keep its 10 ms period
@@ -439,6 +441,7 @@ class CraneEmulator:
         self.drives.reset(self.U)  # drives disabled, poppets shut, the DC link's mode
         E.initial_state(y, self.params.eha)
         self._gust_ticks = 0
+        self._gust_on = False
         # static equilibrium: flex angle first, then the holding pressures of each cylinder
         for _ in range(30):
             w = _Work()
@@ -542,19 +545,23 @@ class CraneEmulator:
         U = self.U
         if self.drives.names:
             self.drives.before_tick(self.y, U, commands)
-        for i in range(len(commands)):
-            v = float(commands[i])
-            if v != v:  # NaN: treat as neutral, never as a number
-                v = 0.0
-            U[L.U_VALVE + i] = min(max(v, -1.0), 1.0)
+        # NaN is neutral, never a number (v != v); the rest clamped to -1..1
+        cmd = [
+            (-1.0 if v < -1.0 else 1.0 if v > 1.0 else v) if v == v else 0.0
+            for v in map(float, commands)
+        ]
+        n = len(cmd)
+        U[L.U_VALVE : L.U_VALVE + n] = cmd
         if self._delayed:  # the valve electronics' dead time: the commands of n ticks ago
-            self._delayed.append(U[L.U_VALVE : L.U_VALVE + 4].tolist())
+            self._delayed.append(cmd[:4] if n >= 4 else U[L.U_VALVE : L.U_VALVE + 4].tolist())
             U[L.U_VALVE : L.U_VALVE + 4] = self._delayed.popleft()
         if self._gust_ticks > 0:
             U[L.U_FORCE : L.U_FORCE + 3] = self._gust
             self._gust_ticks -= 1
-        else:
+            self._gust_on = True
+        elif self._gust_on:  # the gust has ended: no force from this tick on
             U[L.U_FORCE : L.U_FORCE + 3] = 0.0
+            self._gust_on = False
         K.advance(self.y, self.P, U, self.n_sub, self.h, *self._args)
         if self.drives.names:
             self.drives.after_tick(self.y, U, self.params.tick_s)
@@ -562,8 +569,7 @@ class CraneEmulator:
         if self.tick % FLEX_SIZING_TICKS == 0:
             self.size_flex_damper()
         truth = self.truth()
-        y = self.y
-        raw = y[_RAW_INDEX]
+        raw = self.y[_RAW_INDEX]
         raw[_IMU_ALPHA] = truth.alpha
         raw[_IMU_BETA] = truth.beta
         return self.sensors.sample(raw, self.tick, truth.t), truth

@@ -19,19 +19,24 @@ __all__ = ["SensorModel", "SensorSample"]
 _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
 _INDEX = {ch: i for i, ch in enumerate(CHANNELS)}
 _NONE: frozenset[str] = frozenset()
+_PER_TICK = len(CHANNELS) + 2  # normals a sample takes: one per channel, two for the drift
+
+
+_NOISE_TICKS = 128  # ticks of noise drawn at once: one generator call, not one per tick
 
 
 @njit(cache=True)
-def _measure(v, sigma, step, noise, drift, drift_step, drift_limit):
-    """In place: noise, bounded random-walk IMU drift, quantisation (round to the step)."""
+def _measure(v, sigma, step, noise, k, drift, drift_step, drift_limit):
+    """In place: noise (``noise[k:]``), bounded random-walk IMU drift, quantisation (round to
+    the step)."""
     n = v.shape[0]
     for i in range(2):
-        d = drift[i] + drift_step * noise[n + i]
+        d = drift[i] + drift_step * noise[k + n + i]
         drift[i] = min(max(d, -drift_limit), drift_limit)
     v[_IMU[0]] += drift[0]
     v[_IMU[1]] += drift[1]
     for i in range(n):
-        x = v[i] + sigma[i] * noise[i]
+        x = v[i] + sigma[i] * noise[k + i]
         if step[i] > 0.0:
             x = np.round(x / step[i]) * step[i]
         v[i] = x
@@ -119,6 +124,10 @@ class SensorModel:
 
     def reset(self, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(self._seed if seed is None else seed)
+        # the generator's normals drawn _NOISE_TICKS ticks at a time: the same numbers in the
+        # same order as one draw per tick (numpy fills an array value by value)
+        self._noise = np.zeros(0)
+        self._k = 0
         self._drift = np.zeros(2)
         self.frozen: dict[str, float] = {}
         self.dropped: set[str] = set()
@@ -127,7 +136,7 @@ class SensorModel:
     def warm_up(self) -> None:
         """Compile the measurement kernel on dummy data (the generator is not touched)."""
         n = len(CHANNELS)
-        _measure(np.zeros(n), self._sigma, self._step, np.zeros(n + 2), np.zeros(2), 0.0, 1.0)
+        _measure(np.zeros(n), self._sigma, self._step, np.zeros(n + 2), 0, np.zeros(2), 0.0, 1.0)
 
     def freeze(self, channel: str) -> None:
         self._check(channel)
@@ -155,9 +164,20 @@ class SensorModel:
 
     def sample(self, raw: np.ndarray, tick: int, t: float) -> SensorSample:
         """``raw``: the true value of every channel, in CHANNELS order (overwritten)."""
-        noise = self._rng.standard_normal(len(CHANNELS) + 2)
+        k = self._k
+        if k >= len(self._noise):
+            self._noise = self._rng.standard_normal(_NOISE_TICKS * _PER_TICK)
+            k = 0
+        self._k = k + _PER_TICK
         _measure(
-            raw, self._sigma, self._step, noise, self._drift, self._drift_step, self._drift_limit
+            raw,
+            self._sigma,
+            self._step,
+            self._noise,
+            k,
+            self._drift,
+            self._drift_step,
+            self._drift_limit,
         )
         v = raw
         if self.frozen or self.dropped:  # faults switched on: the sample shows them

@@ -7,6 +7,7 @@ last usable value is passed on, so no NaN ever reaches a block.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 from contracts.hal import Quality
@@ -27,40 +28,54 @@ class HalIO:
         self.hal = hal
         self._channels = [mapping[s] for s in inputs]
         self._valves = [o.removeprefix("u_") for o in outputs]
+        # the last usable value of each input: what the chain gets (the same list each tick)
         self._last = [0.0] * len(inputs)
-        self._values = [0.0] * len(inputs)
         self.on_fault: Callable[[str], None] | None = None
         self.reading = None
 
     def read_inputs(self) -> list[float]:
         r = self.hal.read()
         self.reading = r
-        problem = self._problem(r)
+        values, quality = r.values, r.quality
+        last = self._last
+        problem = self._hal_problem()
         for i, ch in enumerate(self._channels):
-            if r.usable(ch):
-                self._last[i] = r.values[ch]
-            self._values[i] = self._last[i]
+            v = values.get(ch, math.nan)
+            # Reading.usable, inlined (every input, every tick): a quality of at most
+            # DEGRADED and a finite value; otherwise the last usable value is kept
+            if quality.get(ch, Quality.MISSING) <= Quality.DEGRADED and math.isfinite(v):
+                last[i] = v
+            elif problem is None:
+                problem = self._unusable(r, ch)
         if problem is not None and self.on_fault is not None:
             self.on_fault(problem)
-        return self._values
+        return last
 
     def check(self) -> str | None:
         """A fresh read's problem (HAL fault, unusable input), or None; changes nothing."""
         return self._problem(self.hal.read())
 
+    def _hal_problem(self) -> str | None:
+        return "HAL: " + "; ".join(self.hal.faults) if self.hal.faults else None
+
     def _problem(self, r) -> str | None:
-        if self.hal.faults:
-            return "HAL: " + "; ".join(self.hal.faults)
+        problem = self._hal_problem()
+        if problem is not None:
+            return problem
         for ch in self._channels:
             if not r.usable(ch):
-                q = r.quality.get(ch, Quality.MISSING)
-                return f"sensor {ch} {q.name.lower()} (age {r.age_s.get(ch, float('inf')):.3f} s)"
+                return self._unusable(r, ch)
         return None
+
+    @staticmethod
+    def _unusable(r, ch: str) -> str:
+        q = r.quality.get(ch, Quality.MISSING)
+        return f"sensor {ch} {q.name.lower()} (age {r.age_s.get(ch, float('inf')):.3f} s)"
 
     @property
     def values(self) -> list[float]:
         """The chain inputs of the last read (the last usable value of each)."""
-        return self._values
+        return self._last
 
     def write_outputs(self, outputs: Sequence[float]) -> None:
         self.hal.write(dict(zip(self._valves, outputs, strict=True)))
