@@ -16,7 +16,7 @@ import can
 import cantools
 from crccheck.crc import Crc8SaeJ1850
 
-from contracts.hal import HalError
+from contracts.hal import DRIVE_FAULT_CODES, HalError, drive_fault_text  # noqa: F401 (re-exported)
 from contracts.signals import VALVES
 
 DEFAULT_DBC = Path(__file__).resolve().parent / "crane.dbc"
@@ -156,24 +156,9 @@ ENABLE_SEQUENCE = (CW_SHUTDOWN, CW_SWITCH_ON_CMD, CW_OPERATE)
 SW_OPERATION_ENABLED = 1 << 2
 SW_FAULT = 1 << 3
 SW_LH_OPEN = 1 << 8
-DRIVE_FAULT_CODES = {
-    0: "none",
-    1: "overspeed request",
-    2: "over-torque",
-    3: "DC-link overvoltage",
-    4: "drive fault",
-    5: "load-holding valve failed to open",
-    6: "load-holding valve failed to close",
-    7: "command timeout",
-}
 DRIVE_TIMEOUT = 7
 DRIVE_ACTUATORS = tuple(s.lower() for s in DRIVE_SECTIONS)  # the cylinders that may have one
 NMT_BOOT_UP, NMT_OPERATIONAL = 0, 5
-
-
-def drive_fault_text(code: int) -> str:
-    """A drive's fault code as the operator reads it (the sim HAL's words for codes 1-6)."""
-    return DRIVE_FAULT_CODES.get(code, f"fault code {code}")
 
 
 def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:

@@ -51,14 +51,50 @@ SensorValues = msgspec.defstruct(
 SensorValid = msgspec.defstruct("SensorValid", [(ch, bool) for ch in CHANNELS], **_STRICT)
 
 
-class SensorMessage(Struct, forbid_unknown_fields=True):
-    """crane/<id>/emulator/sensors, every tick. ``values[ch]`` is None where there is none."""
+# ---- EHA servo drives (Paper D): a drive's speed set-point is its cylinder's valve slot (a
+# share of its maximum speed, as on every HAL); these carry its control word and its report
+Word = Annotated[int, Meta(ge=0, le=0xFFFF)]
+FaultCode = Annotated[int, Meta(ge=0, le=255)]
+Rpm = Annotated[float, Meta(ge=-1e5, le=1e5)]
+Nm = Annotated[float, Meta(ge=-1e5, le=1e5)]
+Volt = Annotated[float, Meta(ge=-1e4, le=1e5)]
+
+
+class DriveCommand(Struct, forbid_unknown_fields=True):
+    """One drive's control word: enable operation, open the load-holding poppets, and a fault
+    reset (applied once per message that carries it)."""
+
+    enable: bool
+    load_holding: bool
+    fault_reset: bool = False
+
+
+class DriveStatus(Struct, forbid_unknown_fields=True):
+    """What one drive reports: CiA 402 status word, speed, torque, DC-link voltage, fault code
+    (0 none), whether its load-holding poppets are open."""
+
+    status_word: Word
+    speed_rpm: Rpm
+    torque: Nm
+    dc_link_v: Volt
+    fault: FaultCode
+    lh_open: bool
+
+
+DriveCommands = Annotated[dict[Name, DriveCommand], Meta(max_length=4)]
+DriveReports = Annotated[dict[Name, DriveStatus], Meta(max_length=4)]
+
+
+class SensorMessage(Struct, forbid_unknown_fields=True, omit_defaults=True):
+    """crane/<id>/emulator/sensors, every tick. ``values[ch]`` is None where there is none;
+    ``drives``: each EHA drive's report (absent on a plant without drives)."""
 
     seq: Seq
     tick: Tick
     t: Time
     values: SensorValues  # type: ignore[valid-type]
     valid: SensorValid  # type: ignore[valid-type]
+    drives: DriveReports | None = None
 
 
 class TruthMessage(Struct, forbid_unknown_fields=True):
@@ -79,16 +115,19 @@ class TruthMessage(Struct, forbid_unknown_fields=True):
     energy_drawn: Finite
 
 
-class ValvesMessage(Struct, forbid_unknown_fields=True):
-    """crane/<id>/emulator/valves: slew, main, knuckle, telescope[, winch], each -1..1."""
+class ValvesMessage(Struct, forbid_unknown_fields=True, omit_defaults=True):
+    """crane/<id>/emulator/valves: slew, main, knuckle, telescope[, winch], each -1..1;
+    ``drives``: the EHA drives' control words (absent: a valve-only controller)."""
 
     seq: Seq
     commands: Commands
+    drives: DriveCommands | None = None
 
 
 # ---- queries (payload JSON object; an empty payload is {}) ----
-class StepRequest(Struct, forbid_unknown_fields=True):
+class StepRequest(Struct, forbid_unknown_fields=True, omit_defaults=True):
     commands: Commands | None = None
+    drives: DriveCommands | None = None
 
 
 class StepReply(Struct, forbid_unknown_fields=True):
@@ -169,6 +208,12 @@ class ValveSlow(_Fault, tag="valve_slow"):
     factor: Annotated[float, Meta(ge=1.0, le=1e3)] = 5.0
 
 
+class DriveFault(_Fault, tag="drive_fault"):
+    """An EHA drive's own fault (an encoder, a phase), as the drive reports one."""
+
+    actuator: Name
+
+
 class SupplyLoss(_Fault, tag="supply_loss"):
     pass
 
@@ -198,6 +243,7 @@ FaultRequest = (
     | ValveStuck
     | ValveFree
     | ValveSlow
+    | DriveFault
     | SupplyLoss
     | SupplyRestore
     | PayloadImpulse

@@ -28,6 +28,8 @@ __all__ = [
     "HalError",
     "Quality",
     "Reading",
+    "drive_fault_text",
+    "drive_faults",
     "drive_setpoint",
     "plausible_ranges",
 ]
@@ -194,6 +196,46 @@ class HalContext:
     period_s: float = 0.01
     zenoh_extra: Mapping | None = None
     crane: Any = None
+
+
+# EHA servo drives (CiA 402 style): what every HAL reads in a drive's report, in one set of
+# words, so the operator sees the same fault whichever bus carried it
+DRIVE_FAULT_CODES = {
+    0: "none",
+    1: "overspeed request",
+    2: "over-torque",
+    3: "DC-link overvoltage",
+    4: "drive fault",
+    5: "load-holding valve failed to open",
+    6: "load-holding valve failed to close",
+    7: "command timeout",
+}
+DRIVE_SW_FAULT = 1 << 3  # status word (0x6041) bit 3: fault
+
+
+def drive_fault_text(code: int) -> str:
+    """A drive's fault code as the operator reads it (the sim HAL's words for codes 1-6)."""
+    return DRIVE_FAULT_CODES.get(code, f"fault code {code}")
+
+
+def drive_faults(
+    actuator: str,
+    status_word: int | None = None,
+    fault_code: int = 0,
+    dc_link_v: float | None = None,
+    dc_link_max_v: float = math.inf,
+) -> list[str]:
+    """The HAL faults in one drive report (any part of it may be absent): a fault code, the
+    status word's fault bit, a DC-link voltage above ``dc_link_max_v`` (the HAL's own check,
+    whatever the drive says)."""
+    out = []
+    if fault_code:
+        out.append(f"drive {actuator}: {drive_fault_text(fault_code)}")
+    if status_word is not None and status_word & DRIVE_SW_FAULT:
+        out.append(f"drive {actuator} reports a fault in its status word")
+    if dc_link_v is not None and not dc_link_v <= dc_link_max_v:  # NaN too
+        out.append(f"drive {actuator}: DC-link overvoltage (above {dc_link_max_v:g} V)")
+    return out
 
 
 def drive_setpoint(commands: Mapping[str, float], actuator: str) -> tuple[float, bool]:

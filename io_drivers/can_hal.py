@@ -46,16 +46,22 @@ from contracts.can_frames import (
     NMT_OPERATIONAL,
     SECTIONS,
     SENSOR_SIGNALS,
-    SW_FAULT,
     VALVE_NAMES,
     VALVE_STATE,
     Counters,
     FrameError,
     MessageMap,
-    drive_fault_text,
     open_bus,
 )
-from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading, drive_setpoint
+from contracts.hal import (
+    ChannelHealth,
+    Faults,
+    HalContext,
+    Quality,
+    Reading,
+    drive_faults,
+    drive_setpoint,
+)
 from io_drivers.factory import DRIVE_KEYS, DriveOptions, drive_options
 
 CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error class "bus off"
@@ -234,19 +240,17 @@ class CanHal:
             d.fault_code = int(sig["FaultCode"])
             d.load_holding = int(sig["LoadHolding"])
             d.status2_rx_ns = now
-            if d.fault_code:
-                self._fault(f"drive {a}: {drive_fault_text(d.fault_code)}")
-            if d.dc_link_v > self.drive_opts.dc_link_max_v:
-                self._fault(
-                    f"drive {a}: DC-link overvoltage (above {self.drive_opts.dc_link_max_v:g} V)"
-                )
+            for why in drive_faults(
+                a, None, d.fault_code, d.dc_link_v, self.drive_opts.dc_link_max_v
+            ):
+                self._fault(why)
         else:
             d.status_word = int(sig["StatusWord"])
             d.speed_rpm = float(sig["ActualVelocity"])
             d.torque_nm = float(sig["Torque"])
             d.status_rx_ns = now
-            if d.status_word & SW_FAULT:
-                self._fault(f"drive {a} reports a fault in its status word")
+            for why in drive_faults(a, status_word=d.status_word):
+                self._fault(why)
 
     def _watch_drives(self, now: int) -> None:
         """A drive that never appears, or stops sending a status or its heartbeat, is a

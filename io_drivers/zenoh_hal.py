@@ -13,6 +13,12 @@ must never block the control loop, and a lost command is covered by the next tic
 node's command timeout. In lockstep mode ``write()`` asks the node for one step instead and
 waits for its reply: deterministic, and as fast as both processes allow; a channel the last
 step did not refresh reads as MISSING.
+
+EHA servo drives (``drives``, from the config as on CAN): each command carries their control
+words (enable, load holding from ``lh_<axis>``, a fault reset after ``reset()``), read from the
+chain's outputs as the sim HAL reads them; their speed set-point is the valve slot. Each sensor
+message must carry every listed drive's report and no other; a fault code, the status word's
+fault bit or a DC-link voltage above ``dc_link_max_v`` is a fault (the same words as on CAN).
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from config import Section
 from config.bus import endpoints, for_opener, key, zenoh_config
 from contracts.emulator import (
     CHANNELS,
+    DriveCommand,
+    DriveStatus,
     SensorMessage,
     StepReply,
     StepRequest,
@@ -41,9 +49,12 @@ from contracts.hal import (
     HalError,
     Quality,
     Reading,
+    drive_faults,
+    drive_setpoint,
     plausible_ranges,
 )
 from contracts.signals import VALVES
+from io_drivers.factory import DRIVE_KEYS, DriveOptions, drive_options
 
 _astuple = msgspec.structs.astuple
 # The emulator runs at most 10 ticks behind to catch up after a stall; a sequence number may
@@ -64,8 +75,10 @@ class ZenohHal:
         connect_timeout_s: float = 30.0,
         zenoh_extra: dict | None = None,
         ranges: Mapping[str, tuple[float, float]] | None = None,
+        drives: DriveOptions | None = None,
     ) -> None:
-        """``ranges``: channel -> (lo, hi) accepted; default from the default crane file."""
+        """``ranges``: channel -> (lo, hi) accepted; default from the default crane file;
+        ``drives``: the crane's EHA drives (none: a valve-controlled crane)."""
         import zenoh
 
         if ranges is None:
@@ -96,6 +109,11 @@ class ZenohHal:
         self.tx_errors = 0
         self._seq = 0
         self._disabled = False
+        self.drive_opts = drives or DriveOptions()
+        self.drive_state: dict[str, DriveStatus | None] = dict.fromkeys(self.drive_opts.names)
+        for a in self.drive_opts.names:
+            self._health[f"drive_{a}"] = ChannelHealth(period_s=period_s)
+        self._fault_reset = False  # the next command carries a fault reset to every drive
         self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
         deadline = time.monotonic() + connect_timeout_s
         while not list(self.session.liveliness().get(f"{self._base}/alive", timeout=0.5)):
@@ -151,6 +169,8 @@ class ZenohHal:
                 self._reject_all("seq_jump")
                 return False
         self._last_seq, self._last_seq_ns = seq, now
+        if self.drive_state or msg.drives:
+            self._take_drives(msg.drives or {}, now)
         values, valid = _astuple(msg.values), _astuple(msg.valid)
         lo, hi = self._lo, self._hi
         for i, v in enumerate(values):
@@ -164,6 +184,25 @@ class ZenohHal:
             else:  # implausible: keep the last good value, which ages towards MISSING
                 h.reject("range")
         return True
+
+    def _take_drives(self, reports: Mapping[str, DriveStatus], now: int) -> None:
+        """Every listed drive's report from one accepted message, and what it says is wrong."""
+        for a in reports:
+            if a not in self.drive_state:  # the crane has a drive the controller does not command
+                self.faults.add(f"drive {a} is on the bus but not in this HAL's drives")
+        for a in self.drive_state:
+            st = reports.get(a)
+            if st is None:
+                self.faults.add(f"drive {a} is not reported by the emulator node")
+                continue
+            self.drive_state[a] = st
+            h = self._health[f"drive_{a}"]
+            h.received += 1
+            h.last_rx_ns = now
+            for why in drive_faults(
+                a, st.status_word, st.fault, st.dc_link_v, self.drive_opts.dc_link_max_v
+            ):
+                self.faults.add(why)
 
     def read(self) -> Reading:
         now = time.monotonic_ns()
@@ -187,14 +226,11 @@ class ZenohHal:
         return Reading(values, ages, quality)
 
     # ---- transmit ----
-    def _step(self, cmds: list[float]) -> None:
+    def _step(self, cmds: list[float], drives: dict | None = None) -> None:
         self._step_ns = time.monotonic_ns()  # nothing older than this step counts as fresh
+        req = StepRequest(commands=cmds, drives=drives)
         try:
-            replies = list(
-                self.session.get(
-                    f"{self._base}/step", payload=encode(StepRequest(commands=cmds)), timeout=5.0
-                )
-            )
+            replies = list(self.session.get(f"{self._base}/step", payload=encode(req), timeout=5.0))
         except Exception as exc:
             self.faults.add(f"emulator step failed: {type(exc).__name__}")
             return
@@ -217,25 +253,40 @@ class ZenohHal:
             except (TypeError, ValueError):
                 u = 0.0
             cmds.append(0.0 if self._disabled or not math.isfinite(u) else min(max(u, -1.0), 1.0))
+        drives = self._drive_commands(commands) if self.drive_state else None
         if self.lockstep:
-            self._step(cmds)
+            self._step(cmds, drives)
             return
         self._seq += 1
         try:
-            self._pub.put(encode(ValvesMessage(seq=self._seq, commands=cmds)))
+            self._pub.put(encode(ValvesMessage(seq=self._seq, commands=cmds, drives=drives)))
         except Exception as exc:  # the node's command timeout takes the valves to neutral
             self.tx_errors += 1
             self.faults.add(f"Zenoh publish failed: {type(exc).__name__}")
 
+    def _drive_commands(self, commands: Mapping[str, float]) -> dict[str, DriveCommand]:
+        """Each drive's control word: disabled, poppets shut in safe state; else enabled with
+        the poppets as ``lh_<axis>`` asks (the sim HAL's reading); a pending fault reset."""
+        reset, self._fault_reset = self._fault_reset, False
+        out = {}
+        for a in self.drive_state:
+            _, lh = drive_setpoint(commands, a)
+            on = not self._disabled
+            out[a] = DriveCommand(enable=on, load_holding=on and lh, fault_reset=reset)
+        return out
+
     def safe_state(self) -> None:
-        """Every valve neutral now and until ``reset()``; never raises."""
+        """Every valve neutral now and until ``reset()``, the drives disabled with their
+        load-holding poppets shut; never raises."""
         self._disabled = True
         if not self.lockstep:  # lockstep: the next step carries neutral (the plant waits)
             self.write({})
 
     def reset(self) -> None:
+        """Clear the latched faults; the next command carries a fault reset to the drives."""
         self.faults.clear()
         self._disabled = False
+        self._fault_reset = bool(self.drive_state)
         self._last_seq = -1  # a restarted emulator counts from 1 again
 
     def health(self) -> dict[str, ChannelHealth]:
@@ -256,7 +307,9 @@ class ZenohHal:
 def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
     """The ``zenoh`` backend from the run config's ``hal:`` section (registered by name)."""
     z = sec.section("zenoh")
-    z.reject_unknown(("connect", "listen", "lockstep", "stale_periods", "connect_timeout_s"))
+    z.reject_unknown(
+        ("connect", "listen", "lockstep", "stale_periods", "connect_timeout_s", *DRIVE_KEYS)
+    )
     connect, listen = endpoints(z, "connect"), endpoints(z, "listen")
     if not connect and not listen:
         raise z.error("connect", "expected the emulator node's endpoint (or a listen one)")
@@ -270,4 +323,5 @@ def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
         connect_timeout_s=z.number("connect_timeout_s", 30.0, lo=0.1),
         zenoh_extra=for_opener(ctx.zenoh_extra) if ctx.zenoh_extra else None,
         ranges=plausible_ranges(ctx.crane) if ctx.crane is not None else None,
+        drives=drive_options(z),
     )

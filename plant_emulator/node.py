@@ -34,6 +34,8 @@ import msgspec
 from config.bus import key, zenoh_config
 from contracts.emulator import (
     FAULT_KINDS,
+    DriveFault,
+    DriveStatus,
     EmptyRequest,
     ErrorReply,
     FaultReply,
@@ -78,14 +80,39 @@ POLL_S = 0.1  # lockstep: longest wait for a query before the stop flag is looke
 _WAKE = object()  # put by stop() so a waiting lockstep node wakes at once
 
 
-def sensor_message(seq: int, s: SensorSample) -> SensorMessage:
+def sensor_message(seq: int, s: SensorSample, drives: dict | None = None) -> SensorMessage:
     return SensorMessage(
         seq=seq,
         tick=s.tick,
         t=float(s.t),
         values=SensorValues(**{k: (None if v != v else float(v)) for k, v in s.values.items()}),
         valid=SensorValid(**{k: bool(v) for k, v in s.valid.items()}),
+        drives=drives,
     )
+
+
+def drive_reports(emu: CraneEmulator) -> dict[str, DriveStatus] | None:
+    """Each EHA drive's report for the sensors message (None: the plant has no drives)."""
+    names = emu.drives.names
+    if not names:
+        return None
+    out = {}
+    for a in names:
+        st = emu.drive_status(a)
+        out[a] = DriveStatus(
+            status_word=int(st["status_word"]),
+            speed_rpm=_bounded(st["speed_rpm"], 1e5),
+            torque=_bounded(st["torque"], 1e5),
+            dc_link_v=_bounded(st["dc_link_v"], 1e4),
+            fault=int(st["fault"]),
+            lh_open=bool(st["lh_open"]),
+        )
+    return out
+
+
+def _bounded(x: float, lim: float) -> float:
+    """A drive value within its wire bound (a diverging plant must not break the message)."""
+    return min(max(float(x), -lim), lim) if x == x else 0.0
 
 
 def truth_message(seq: int, tick: int, tr) -> TruthMessage:
@@ -139,8 +166,13 @@ class EmulatorNode:
         self.mode = mode
         self.command_timeout_s = command_timeout_s
         self._listen, self._connect, self._extra = listen, connect, zenoh_extra
-        self._latest_command: deque = deque(maxlen=1)  # (monotonic_ns, seq, commands)
+        # (monotonic_ns, seq, commands, drive commands or None)
+        self._latest_command: deque = deque(maxlen=1)
         self._command = list(NEUTRAL)
+        self._drive_command: dict = {}  # actuator -> DriveCommand, from the newest message
+        # fault resets asked for by any message since the last tick (a later message without
+        # one must not cancel it): filled by the Zenoh callback, emptied by the tick
+        self._pending_resets: set[str] = set()
         self._command_time_ns = 0
         self.command_timeouts = 0
         self.bad_commands = 0
@@ -159,7 +191,13 @@ class EmulatorNode:
         except Exception:  # msgspec's verdict, or a payload that cannot even be read
             self.bad_commands += 1  # counted and ignored: the last good command stays
             return
-        self._latest_command.append((time.monotonic_ns(), msg.seq, list(msg.commands)))
+        if msg.drives and not all(self.emu.drives.is_eha(a) for a in msg.drives):
+            self.bad_commands += 1  # a drive this plant does not have: the message is wrong
+            return
+        for a, d in (msg.drives or {}).items():
+            if d.fault_reset:
+                self._pending_resets.add(a)
+        self._latest_command.append((time.monotonic_ns(), msg.seq, list(msg.commands), msg.drives))
 
     def _on_query(self, query) -> None:
         try:
@@ -188,8 +226,15 @@ class EmulatorNode:
             if self.mode != "lockstep":
                 raise RequestError("step is only accepted in lockstep mode")
             req = decode_request(raw, StepRequest)
+            if req.drives:
+                unknown = [a for a in req.drives if not emu.drives.is_eha(a)]
+                if unknown:
+                    names = ", ".join(emu.drives.names) or "none on this plant"
+                    raise RequestError(f"no EHA drive on {unknown[0][:64]!r} (drives: {names})")
             if req.commands is not None:
                 self._command = _padded(req.commands)
+            for a, d in (req.drives or {}).items():  # a drive not named keeps its command
+                emu.drive_command(a, d.enable, d.enable and d.load_holding, d.fault_reset)
             return self._tick()
         if name == "reset":
             req = decode_request(raw, ResetRequest)
@@ -205,6 +250,7 @@ class EmulatorNode:
             except (ValueError, TypeError) as exc:
                 raise RequestError(f"reset refused: {exc}") from None
             self._command = list(NEUTRAL)
+            self._drive_command = {}
             self._latest_command.clear()
             return ResetReply(tick=emu.tick)
         if name == "fault":
@@ -234,6 +280,8 @@ class EmulatorNode:
                 emu.valve_stuck(f.actuator, isinstance(f, ValveStuck))
             elif isinstance(f, ValveSlow):
                 emu.valve_slow(f.actuator, f.factor)
+            elif isinstance(f, DriveFault):
+                emu.drive_fault(f.actuator)
             elif isinstance(f, SupplyLoss | SupplyRestore):
                 emu.supply_loss(isinstance(f, SupplyLoss))
             elif isinstance(f, PayloadImpulse):
@@ -250,7 +298,7 @@ class EmulatorNode:
     def _tick(self) -> StepReply:
         sample, truth = self.emu.step(self._command)
         self.seq += 1
-        s = sensor_message(self.seq, sample)
+        s = sensor_message(self.seq, sample, drive_reports(self.emu))
         t = truth_message(self.seq, sample.tick, truth)
         self._pub_sensors.put(encode(s))
         self._pub_truth.put(encode(t))
@@ -259,15 +307,29 @@ class EmulatorNode:
     def _take_command(self) -> None:
         now = time.monotonic_ns()
         try:
-            t_ns, _seq, cmds = self._latest_command.popleft()
+            t_ns, _seq, cmds, drives = self._latest_command.popleft()
             self._command = _padded(cmds)
+            self._drive_command = drives or {}
             self._command_time_ns = t_ns
         except IndexError:
             pass
         if self._command_time_ns and now - self._command_time_ns > self.command_timeout_s * 1e9:
-            if any(self._command):
+            if any(self._command) or any(d.enable for d in self._drive_command.values()):
                 self.command_timeouts += 1
             self._command = list(NEUTRAL)  # the valves' own command timeout: neutral
+            self._drive_command = {}  # and the drives disabled, their poppets shut
+        self._command_drives()
+
+    def _command_drives(self) -> None:
+        """Each EHA drive as the newest command says; a drive it does not name (or none
+        fresh) disabled with its poppets shut; a fault reset asked for, once."""
+        resets = set()
+        while self._pending_resets:
+            resets.add(self._pending_resets.pop())
+        for a in self.emu.drives.names:
+            d = self._drive_command.get(a)
+            on = d is not None and d.enable
+            self.emu.drive_command(a, on, on and d.load_holding, fault_reset=a in resets)
 
     def _serve(self, queries) -> None:
         """Answer each query: a reply, or an error reply naming what was wrong. Never raises:

@@ -7,11 +7,15 @@ HAL. CAN runs on python-can's in-process virtual bus in logical time; Zenoh on l
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import subprocess
+import sys
 
 import can
 import numpy as np
 import pytest
+from conftest import free_port
 
 from config import CONFIG_DIR, ConfigError, Section
 from contracts.can_frames import (
@@ -414,3 +418,158 @@ def test_the_can_backend_takes_its_drives_from_the_config_and_names_a_mistake():
     ):
         with pytest.raises(ConfigError, match=match):
             from_config(sec(**bad), HalContext())
+
+
+# ---- Zenoh: the same drives on the wire schema (contracts/emulator.py), loopback only ----
+def _zenoh():
+    return pytest.importorskip("zenoh")
+
+
+def _query(session, base: str, name: str, args: dict | None = None):
+    replies = list(session.get(f"{base}/{name}", payload=json.dumps(args or {}), timeout=10))
+    assert replies and replies[0].ok is not None, replies[0].err.payload.to_bytes()
+    return json.loads(replies[0].ok.payload.to_bytes())
+
+
+def test_zenoh_lockstep_carries_the_drives_like_the_sim_hal_and_their_faults():
+    """The EHA chain on the eha plant in the emulator node (another process, lockstep): the
+    same run as on the sim HAL, tick for tick; a drive fault in the node reaches the runtime
+    as a fault and the next step disables the drives; a reset clears it."""
+    _zenoh()
+    from io_drivers.zenoh_hal import ZenohHal
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    args = ["--mode", "lockstep", "--plant", "eha", "--id", "dz1", "--listen", endpoint]
+    node = subprocess.Popen(
+        [sys.executable, "-m", "runtime.cli", "emulator", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    base = "crane/dz1/emulator"
+    try:
+        hal = ZenohHal(
+            "dz1", connect=(endpoint,), lockstep=True, connect_timeout_s=60, drives=DRIVES
+        )
+        try:
+            _query(hal.session, base, "reset", {"pose": POSE, "payload_mass": 200.0, "seed": 3})
+            hal._step([0.0] * 5)  # the first sample after the reset, as SimHal takes one
+            loop = loop_on(hal)
+            e_remote = _track(loop, loop.tick, 300)
+            st = hal.drive_state["main"]
+            assert st.status_word & SW_OPERATION_ENABLED and st.lh_open and st.fault == 0
+            assert hal.faults == []
+
+            _query(hal.session, base, "fault", {"kind": "drive_fault", "actuator": "main"})
+            loop.tick(300)  # its step reply carries the fault
+            assert loop.fault is None
+            loop.tick(301)  # the first read after it: safe state, and the step disables
+            assert loop.fault is not None and "drive main: drive fault" in loop.fault
+            for a in ("main", "knuckle"):
+                assert not hal.drive_state[a].status_word & SW_OPERATION_ENABLED
+            for k in range(302, 360):  # the poppets shut, the load held
+                loop.tick(k)
+            assert not hal.drive_state["main"].lh_open
+            reply = loop.submit("reset")
+            loop.tick(360)
+            assert reply.ok, reply.message
+            loop.tick(361)
+            assert loop.fault is None and hal.drive_state["main"].fault == 0
+            assert hal.drive_state["main"].status_word & SW_OPERATION_ENABLED
+        finally:
+            list(hal.session.get(f"{base}/shutdown", timeout=5))
+            hal.close()
+    finally:
+        if node.poll() is None:
+            node.kill()
+        node.wait(timeout=20)
+    emu = CraneEmulator(load_emulator("eha"))
+    emu.reset(pose=POSE, payload_mass=200.0, seed=3)
+    sim_loop = loop_on(SimHal(emu))
+    e_sim = _track(sim_loop, sim_loop.tick, 300)
+    assert np.array_equal(e_remote, e_sim)  # the same run: JSON carries floats exactly
+
+
+def test_zenoh_realtime_node_follows_the_drive_commands_and_disables_when_they_stop(eha_emu):
+    _zenoh()
+    import threading
+    import time
+
+    from io_drivers.zenoh_hal import ZenohHal
+    from plant_emulator.node import EmulatorNode
+
+    eha_emu.reset(pose=POSE, payload_mass=200.0)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    node = EmulatorNode(eha_emu, "dzr", "realtime", (endpoint,))
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    hal = None
+    try:
+        hal = ZenohHal(
+            "dzr", connect=(endpoint,), connect_timeout_s=60, stale_periods=1e4, drives=DRIVES
+        )
+
+        def until(pred, write: dict | None, timeout: float = 60.0) -> bool:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                hal.read()
+                if write is not None:
+                    hal.write(write)
+                st = hal.drive_state["main"]
+                if st is not None and pred(st):
+                    return True
+                time.sleep(0.005)
+            return False
+
+        run = {"main": 0.3, "lh_main": 1.0}
+        assert until(lambda s: s.status_word & SW_OPERATION_ENABLED and s.speed_rpm > 800, run)
+        assert hal.drive_state["main"].lh_open or until(lambda s: s.lh_open, run)
+        assert hal.faults == [], list(hal.faults)
+        # commands stop: the node's command timeout disables the drive and shuts its poppets
+        assert until(lambda s: not s.status_word & SW_OPERATION_ENABLED and not s.lh_open, None)
+        assert node.command_timeouts >= 1
+        _query(
+            hal.session, "crane/dzr/emulator", "fault", {"kind": "drive_fault", "actuator": "main"}
+        )
+        assert until(lambda s: s.fault == 4, None)
+        assert "drive main: drive fault" in hal.faults
+    finally:
+        if hal is not None:
+            hal.close()
+        node.stop()
+        thread.join(timeout=10)
+
+
+def test_zenoh_drive_reports_out_of_schema_are_rejected_unexpected_ones_faults():
+    """A peer that sends a drive report out of its schema: the whole message rejected and
+    counted; one that reports no drive, or one not listed: a fault; nothing raises."""
+    _zenoh()
+    from test_zenoh_hal_safety import deliver, message, open_hal
+
+    node, hal = open_hal("dzf", stale_periods=1000.0, drives=DRIVES)
+    try:
+        good = {
+            "status_word": 0x17,
+            "speed_rpm": 0.0,
+            "torque": 1.0,
+            "dc_link_v": 565.0,
+            "fault": 0,
+            "lh_open": False,
+        }
+        seq = hal._last_seq + 1
+        hal.faults.clear()
+        deliver(node, hal, {**message(seq), "drives": {"main": good, "knuckle": good}})
+        assert hal.faults == [] and hal.drive_state["main"].dc_link_v == 565.0
+        before = hal.rejected
+        for bad in ({**good, "status_word": 70000}, {**good, "fault": "x"}, {**good, "extra": 1}):
+            deliver(node, hal, {**message(seq + 1), "drives": {"main": bad, "knuckle": good}})
+        assert hal.rejected == before + 3 and hal.faults == []
+        assert hal.drive_state["main"].status_word == 0x17  # nothing of them was used
+        deliver(node, hal, {**message(seq + 1), "drives": {"main": good}})
+        assert "drive knuckle is not reported by the emulator node" in hal.faults
+        hal.faults.clear()
+        over = {**good, "dc_link_v": 900.0}
+        deliver(node, hal, {**message(seq + 2), "drives": {"main": over, "knuckle": good}})
+        assert "drive main: DC-link overvoltage (above 800 V)" in hal.faults
+    finally:
+        hal.close()
+        node.close()
