@@ -235,6 +235,8 @@ class Drives:
         self.names = spec.cylinders if spec else ()
         self._slot = {n: L.CYLINDERS.index(n) for n in self.names}
         self._mismatch = dict.fromkeys(self.names, 0.0)
+        # per drive, what the per-tick checks index: (name, slot, state base)
+        self._where = tuple((n, c, L.S_EHA + c * L.EHA_STRIDE) for n, c in self._slot.items())
         self.faults_seen: list[tuple[str, int]] = []
 
     def is_eha(self, actuator: str) -> bool:
@@ -293,29 +295,26 @@ class Drives:
     def before_tick(self, y: np.ndarray, U: np.ndarray, raw: Sequence[float]) -> None:
         """Check each drive's set-point as it arrives: beyond the speed limit (|u| > 1) is an
         overspeed request, refused: the drive faults rather than run a speed it cannot."""
-        for n in self.names:
-            c = self._slot[n]
+        for n, c, _ in self._where:
             v = float(raw[c]) if c < len(raw) else 0.0
-            if U[L.U_DRIVE_EN + c] > 0.5 and not abs(v) <= 1.0 + 1e-9:  # NaN too
+            if U.item(L.U_DRIVE_EN + c) > 0.5 and not abs(v) <= 1.0 + 1e-9:  # NaN too
                 self.fault(y, n, OVERSPEED)
 
     def after_tick(self, y: np.ndarray, U: np.ndarray, dt: float) -> None:
         """The poppets' position monitors: open when commanded shut, or shut when commanded
         open (with the drive operational), for LH_MONITOR_S is a fault; also pick up the
         faults the kernel latched in the tick."""
-        for n in self.names:
-            c = self._slot[n]
-            s = self._s(n)
-            ok = U[L.U_DRIVE_EN + c] > 0.5 and y[s + L.E_FAULT] == 0.0
-            want = ok and U[L.U_LH + c] > 0.5
-            opening = (
-                min(y[s + L.E_PVA], y[s + L.E_PVB]) if want else max(y[s + L.E_PVA], y[s + L.E_PVB])
-            )
+        # .item(): a Python float, not a numpy scalar (every drive, every tick)
+        for n, c, s in self._where:
+            ok = U.item(L.U_DRIVE_EN + c) > 0.5 and y.item(s + L.E_FAULT) == 0.0
+            want = ok and U.item(L.U_LH + c) > 0.5
+            pva, pvb = y.item(s + L.E_PVA), y.item(s + L.E_PVB)
+            opening = min(pva, pvb) if want else max(pva, pvb)
             wrong = (opening < 0.5) if want else (opening > 0.5)
             self._mismatch[n] = self._mismatch[n] + dt if wrong else 0.0
             if self._mismatch[n] > LH_MONITOR_S:
                 self.fault(y, n, LH_OPEN_FAILED if want else LH_CLOSE_FAILED)
-            code = int(y[s + L.E_FAULT])
+            code = int(y.item(s + L.E_FAULT))
             if code and (n, code) not in self.faults_seen:
                 self.faults_seen.append((n, code))
 

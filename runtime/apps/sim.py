@@ -132,19 +132,19 @@ class SignalRecorder:
         self.names = names + list(truth)
         # zeros: the pages a short run never reaches are never touched, so cost no memory
         self.data = np.zeros((capacity, len(self.names)))
+        self._capacity = capacity
         self.n = 0
 
     def record(self, k: int) -> None:
-        if self.n >= len(self.data):
+        n = self.n
+        if n >= self._capacity:
             return
-        row = self.data[self.n]
         if self._take is not None:
-            row[: self._m] = self._take(self._signals)
+            self.data[n, : self._m] = self._take(self._signals)
         if self._truth:
             tr = self._svc.hal.truth
-            for j, get in enumerate(self._truth, self._m):
-                row[j] = get(tr)
-        self.n += 1
+            self.data[n, self._m :] = [get(tr) for get in self._truth]
+        self.n = n + 1
 
     def result(self, ts: float, why: str, summary: dict) -> SimResult:
         t = np.arange(self.n) * ts
