@@ -16,6 +16,9 @@ import can
 import numpy as np
 import pytest
 from conftest import free_port
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_can import can_frames
 
 from config import CONFIG_DIR, ConfigError, Section
 from contracts.can_frames import (
@@ -30,7 +33,7 @@ from contracts.can_frames import (
 )
 from contracts.hal import Quality
 from io_drivers.can_hal import CanHal
-from io_drivers.factory import DriveOptions
+from io_drivers.factory import DriveOptions, drive_options
 from io_drivers.sim import SimHal
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
@@ -573,3 +576,33 @@ def test_zenoh_drive_reports_out_of_schema_are_rejected_unexpected_ones_faults()
     finally:
         hal.close()
         node.close()
+
+
+def test_the_shipped_eha_run_configs_load_with_their_drives():
+    from runtime.service.run_config import load_run_config
+
+    for name, backend in (("hil_udp_eha", "can"), ("sil_zenoh_eha", "zenoh")):
+        rc = load_run_config(CONFIG_DIR / "run" / f"{name}.yaml")
+        sec = rc.hal.section(backend)
+        assert drive_options(sec).names == ("main", "knuckle")
+        assert "lh_main" in rc.controller.outputs
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(frames=st.lists(can_frames(), min_size=1, max_size=8))
+def test_random_frames_never_raise_from_a_hal_with_drives(frames):
+    name = f"fz{next(_names)}"
+    hal_bus = can.Bus(interface="virtual", channel=name)
+    raw = can.Bus(interface="virtual", channel=name)
+    hal = CanHal(hal_bus, clock=lambda: 0, drives=DRIVES)
+    try:
+        for f in frames:
+            raw.send(f)
+        hal.read()  # no exception, whatever arrived
+        assert hal.frames == hal.accepted + hal.rejected + hal.error_frames == len(frames)
+        assert len(list(hal.faults)) <= 16
+        for d in hal.drive_state.values():  # only values a frame could carry got in
+            assert math.isnan(d.dc_link_v) or 0.0 <= d.dc_link_v <= 1000.0
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()

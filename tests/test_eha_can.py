@@ -141,3 +141,21 @@ def test_an_overspeed_request_is_refused_with_a_fault(bench):
     assert bench.status["DriveStatus2_Main"]["FaultCode"] == 1
     assert bench.status["DriveStatus_Main"]["StatusWord"] & SW_FAULT
     assert bench.status["DriveStatus2_Main"]["LoadHolding"] == 0
+
+
+def test_a_bad_drive_command_is_counted_and_ignored(bench):
+    for _ in range(10):
+        bench.tick()
+    good = MM.encode("DriveCmd_Main", {"TargetVelocity": 2000, "ControlWord": CW_OPERATE}, 0)
+    bad = can.Message(
+        arbitration_id=0x220,
+        data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0x01]),
+        is_extended_id=False,
+    )
+    short = can.Message(arbitration_id=0x220, data=good.data[:4], is_extended_id=False)
+    for m in (bad, short):
+        bench.ctl.send(m)
+    bench.tick()  # no exception; neither frame moved the drive
+    d = bench.dev.drives["main"]
+    assert d.rejected == 2 and d.commands == 0 and d.rpm == 0.0
+    assert not bench.status["DriveStatus_Main"]["StatusWord"] & SW_OPERATION_ENABLED
