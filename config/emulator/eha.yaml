@@ -5,6 +5,12 @@
 # seed or says "assumption:" and why. Physics: plant_emulator/eha_kernel.py.
 base: nominal.yaml
 
+numerics:
+  # 0.2 ms, not the nominal plant's 0.3125 ms: the closed circuit's oil balance (what the
+  # accumulator gives = what chambers and lines take) drifts 4.3 % over 0.5 s of an assistive
+  # out-stroke at 0.3125 ms, 2.3 % at 0.2 ms (tests/test_eha.py, quadrant 2)
+  step_s: 0.0002
+
 eha:
   cylinders: [main, knuckle]
   # assumption: 0.3 l of hose and manifold per line between pump and poppet valve (a

@@ -6,7 +6,7 @@
 crane: crane_hmf2020k4.yaml
 
 numerics:
-  step_s: 0.0002            # fixed sub-step h (PLANT_MODEL.md default, 50 per 10 ms tick)
+  step_s: 0.0003125         # fixed sub-step h, 32 per 10 ms tick (benchmarks/bench_step.py: within every reference bound, 2x faster than 0.2 ms)
   tick_s: 0.01
   stability_factor: 0.3     # refuse to run unless h <= factor / omega_max (stiffest oil mode)
 
