@@ -162,8 +162,9 @@ def test_static_tip_deflection_with_581_kg_is_a_few_centimetres(any_emu):
 
 
 def test_fixed_step_agrees_with_the_tight_tolerance_reference(emu):
-    """The plant's fixed step (0.3125 ms) against Radau at rtol 1e-9 over a 1.2 s manoeuvre of all four cylinders:
-    positions within 0.1 mm (0.1 mrad), pressures within 1 bar, swing within 0.2 mrad."""
+    """The plant's fixed step (0.3125 ms) against Radau at rtol 1e-9 over a 1.2 s manoeuvre
+    of all four cylinders: positions within 0.1 mm (0.1 mrad), pressures within 1 bar, swing
+    within 0.2 mrad."""
     emu.reset(pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0)
     cmds = [[0.6, 0.7, -0.6, 0.5, 0.0] if k < 60 else [0.0] * 5 for k in range(120)]
     ref = reference_trajectory(emu, cmds)

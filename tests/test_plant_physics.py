@@ -129,7 +129,7 @@ def _mass_on_bristles(force_of_t, params, name="main", mass=2000.0, seconds=2.0,
 @pytest.mark.parametrize("plant_name", ["nominal", "lab"])
 def test_friction_holds_below_breakaway_and_slips_above(plant_name):
     """Item 2: a force rising slowly through the breakaway force: no motion beyond the seal's
-    elastic presliding until it is reached, sliding after; stable at the plant's step (0.3125 ms)."""
+    elastic presliding until it is reached, sliding after; stable at the plant's 0.3125 ms."""
     params = load_emulator(plant_name)
     cyl = params.cylinder("main")
     fs = cyl.static_friction
