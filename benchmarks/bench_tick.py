@@ -122,8 +122,9 @@ def main() -> None:
     )
 
     # the heaviest deflection chain: static (network, forward and inverse kinematics, two
-    # passes) and dynamic (load pressure, tip frequency, adaptive band-pass) compensation
-    defl = load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic.yaml")
+    # passes) and dynamic (load pressure, tip frequency, adaptive band-pass) compensation,
+    # in the lab plant's form (its gain and threshold: two blocks more than the nominal's)
+    defl = load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic_lab.yaml")
     gc.disable()
     plant = IdealActuators(ideal_axes_from_crane(defl.crane, DEFL_AXES), defl.ts, DEFL_START)
     defl_chain = Chain(defl, profile=False)

@@ -157,7 +157,12 @@ def test_load_pressure_and_tip_frequency():
 
 
 # ---- the chains on a 4-actuator path -----------------------------------------------------------
-CHAINS = ("deflection_none", "deflection_static", "deflection_static_dynamic")
+CHAINS = (
+    "deflection_none",
+    "deflection_static",
+    "deflection_static_dynamic",
+    "deflection_static_dynamic_lab",
+)
 
 
 @pytest.mark.parametrize("name", CHAINS)
@@ -215,3 +220,64 @@ def test_the_envelope_decay_is_the_decay_rate_of_a_known_oscillation():
     assert envelope_decay(z, TS) == pytest.approx(0.8, rel=0.10)
     with pytest.raises(ValueError, match="fewer than three peaks"):
         envelope_decay(0.01 * t, TS)
+
+
+def test_the_lab_compensator_holds_the_gain_and_threshold_its_identification_gives():
+    """deflection_static_dynamic_lab's gain and threshold follow from the two plants' valve
+    identifications (config/deflection/tip_frequency*.yaml): a re-identification that moves
+    them fails here until the controller file is brought along."""
+    import yaml
+
+    def ident(name):
+        return yaml.safe_load((CONFIG_DIR / "deflection" / name).read_text())
+
+    nominal, lab = ident("tip_frequency.yaml"), ident("tip_frequency_lab.yaml")
+    assert nominal["plant"] == "nominal" and lab["plant"] == "lab"
+    chain = Chain(
+        load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic_lab.yaml"),
+        profile=False,
+    )
+    nominal_kpl = (
+        Chain(
+            load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic.yaml"),
+            profile=False,
+        )
+        .block("u_main_comp")
+        .weights[1]
+    )
+    gain = nominal["valve"]["gain"] / lab["valve"]["gain"]
+    assert chain.block("u_comp").weights[0] == pytest.approx(nominal_kpl * gain, rel=0.01)
+    threshold = lab["valve"]["threshold"] - nominal["valve"]["threshold"]
+    db = chain.block("u_comp_db")
+    assert db.u_out == pytest.approx(threshold, abs=2e-4)
+    assert db.u_in == pytest.approx(-threshold, abs=2e-4)
+    tip = chain.block("tip_w")
+    assert (tip.c2, tip.c1, tip.c0) == pytest.approx(
+        (lab["fit"]["c2"], lab["fit"]["c1"], lab["fit"]["c0"])
+    )
+
+
+def test_the_valve_identification_sees_the_lab_valves_loss_and_play():
+    """On the ideal valve the compensator's small commands come through about as commanded
+    (out-stroke); the lab valve (progressive curve, gains, hysteresis) delivers less and opens
+    later, by about its play (0.015 at the spool = 0.02 of the chain's command)."""
+    from runtime.experiments.deflection import identify_valve
+
+    nominal, lab = identify_valve("nominal"), identify_valve("lab")
+    assert nominal["out"]["gain"] == pytest.approx(1.0, abs=0.25)
+    assert nominal["out"]["threshold"] < 0.01
+    assert lab["gain"] < 0.7 * nominal["gain"]
+    assert lab["out"]["threshold"] - nominal["out"]["threshold"] == pytest.approx(0.0197, abs=0.006)
+
+
+def test_row_f1_runs_the_lab_plants_own_compensator_there_and_meets_its_targets():
+    from runtime.experiments import reproduce
+    from runtime.experiments.deflection import f1_controllers, f1_row
+
+    lab = reproduce.plant_of("lab")
+    assert f1_controllers(lab)["dynamic"] == "deflection_static_dynamic_lab"
+    assert f1_controllers(None)["dynamic"] == "deflection_static_dynamic"
+    fig, _ = f1_row().evaluate(lab, False)
+    text, passed = f1_row().judge(fig, "lab")
+    assert passed, text
+    assert fig["dynamic_own"] == 1.0

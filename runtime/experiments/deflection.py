@@ -368,13 +368,70 @@ def identify(plant: str | Path = "nominal", seed: int = 1) -> dict:
     }
 
 
+# the main valve's small-opening test: the chain's commands (before its deadband compensation)
+# the dynamic compensator gives, from the other direction each time (the hysteresis reversed)
+VALVE_AMPLITUDES = (0.02, 0.03, 0.04, 0.06, 0.08, 0.10, 0.12)
+VALVE_POSE = (1.43, 1.85, 2.0)  # the F1 path's end
+
+
+def identify_valve(plant: str | Path = "nominal", axis: str = "main") -> dict:
+    """What the dynamic compensator's small commands become on this plant's ``axis`` valve,
+    measured as the seed identified its deadbands (Paper F Table 6, sec. 7): from rest with
+    581 kg, a 0.3 s move the other way (so the valve's play is reversed, as it is every
+    half-period of an oscillation), 0.3 s of neutral, then a command u through the chain's
+    own deadband compensation (the crane file's deadbands, transition 0.002) for 0.6 s; the
+    stroke's rate over the last 0.3 s times the axis's A/Qmax (kff) is the command an ideal
+    valve would have needed for it. Per direction, a line through the points that moved,
+    delivered = gain (u - threshold): ``threshold`` the command the chain's deadband
+    compensation leaves unopened (the play, hysteresis / 2, and whatever else), ``gain`` the
+    valve's small-signal flow gain against the ideal Q = Qmax u. Returns both per direction
+    and their means."""
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator, resolve_plant
+
+    params = load_emulator(resolve_plant(plant))
+    act = params.crane.actuators[axis]
+    j = ("slew", *CYLINDERS).index(axis)
+    emu = CraneEmulator(params)
+    pose = {"slew": 0.0, **dict(zip(CYLINDERS, VALVE_POSE, strict=True))}
+    out: dict = {"plant": str(params.plant), "axis": axis}
+    for name, sign, kff in (("out", 1.0, act.kff_out), ("in", -1.0, act.kff_in)):
+        pts = []
+        for amp in VALVE_AMPLITUDES:
+            db = ContinuousDeadbandCompensation(act.deadband_out, act.deadband_in, 0.002)
+            emu.reset(pose=pose, payload_mass=MAX_PAYLOAD, wire_length=F1_WIRE)
+            x = []
+            for u, n in ((0.0, 20), (-sign * 0.05, 30), (0.0, 30), (sign * amp, 60)):
+                for _ in range(n):
+                    cmd = [0.0] * 5
+                    cmd[j] = db.step(u)
+                    x.append(emu.step(cmd)[0].values[f"{axis}_stroke"])
+            rate = np.polyfit(np.arange(30) * TS, np.array(x[-30:]), 1)[0]
+            pts.append((amp, sign * rate * kff))
+        p = np.array(pts)
+        moved = p[p[:, 1] > 0.003]  # moved: 0.3 % of the full flow
+        if len(moved) < 3:
+            raise ValueError(f"the {axis} valve barely moved the cylinder {name}-stroke")
+        gain, icpt = np.polyfit(moved[:, 0], moved[:, 1], 1)
+        out[name] = {
+            "gain": float(gain),
+            "threshold": float(-icpt / gain),
+            "points": [[float(a), float(d)] for a, d in p],
+        }
+    out["gain"] = 0.5 * (out["out"]["gain"] + out["in"]["gain"])
+    out["threshold"] = 0.5 * (out["out"]["threshold"] + out["in"]["threshold"])
+    return out
+
+
 def write_curve(result: dict, path: Path) -> None:
     header = (
         "# The tip's eigenfrequency against the telescope extension, w(x_t) = c2 x_t^2 + c1 x_t\n"
         "# + c0 rad/s (Paper F Eq. 54), identified by `crane deflection identify`\n"
         "# (runtime/experiments/deflection.py) from payload impulses on the emulator; loaded\n"
         "# by the tip_frequency block (the band-pass centre, Eq. 58). The seed's curve on its\n"
-        "# crane: 0.11 x_t^2 - 1.716 x_t + 11.63.\n"
+        "# crane: 0.11 x_t^2 - 1.716 x_t + 11.63. valve: the main valve's small openings\n"
+        "# (identify_valve), from which a plant's own dynamic-compensator gain and threshold\n"
+        "# follow (config/controllers/deflection_static_dynamic_lab.yaml says how).\n"
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(header + yaml.safe_dump(result, sort_keys=False, width=100))
@@ -399,7 +456,12 @@ def main(argv: list[str] | None = None) -> int:
     i = sub.add_parser("identify", help="kick the tip, fit w(x_t), write the curve")
     i.add_argument("--seed", type=int, default=1)
     i.add_argument("--plant", default="nominal")
-    i.add_argument("--out", type=Path, default=CURVE, help=f"curve file (default {CURVE})")
+    i.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"curve file (default {CURVE}, tip_frequency_PLANT.yaml for another plant)",
+    )
     i.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -433,6 +495,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"weights -> {args.out}")
             return 0
         result = identify(args.plant, args.seed)
+        result["valve"] = identify_valve(args.plant)
+        if args.out is None:
+            name = Path(str(args.plant)).stem
+            args.out = CURVE if name == "nominal" else OUT_DIR / f"tip_frequency_{name}.yaml"
         write_curve(result, args.out)
         if args.json:
             print(json.dumps(result, indent=2))
@@ -449,6 +515,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"ours:      w(x_t) = {curve_text(result['fit'])} rad/s "
                 f"(rms residual {result['rms_residual']:.3f} rad/s)\n"
                 f"the seed's: w(x_t) = {curve_text(seed_fit)} rad/s (Paper F Eq. 54)"
+            )
+            v = result["valve"]
+            print(
+                f"main valve, small openings (the dynamic compensator's): flow gain "
+                f"{v['gain']:.3f} of Qmax u (out {v['out']['gain']:.3f}, in "
+                f"{v['in']['gain']:.3f}), unopened below u = {v['threshold']:.4f} (out "
+                f"{v['out']['threshold']:.4f}, in {v['in']['threshold']:.4f})"
             )
             print(f"curve -> {args.out}")
         return 0
@@ -471,6 +544,16 @@ F1_CONTROLLERS = {
     "static": "deflection_static",
     "dynamic": "deflection_static_dynamic",
 }
+# a plant with its own identification runs its own dynamic compensator, as the seed ran its
+# laboratory crane on parameters identified there (config/controllers/*_lab.yaml say which)
+F1_PLANT_CONTROLLERS = {"lab": {"dynamic": "deflection_static_dynamic_lab"}}
+
+
+def f1_controllers(plant=None) -> dict[str, str]:
+    """The F1 controllers on ``plant`` (a reproduce ``Plant``; None: the nominal plant): the
+    nominal ones, with a lab plant's (or one standing on lab.yaml) own where it has them."""
+    kind = "nominal" if plant is None else plant.kind
+    return {**F1_CONTROLLERS, **F1_PLANT_CONTROLLERS.get(kind, {})}
 
 
 def _kicked_hal(emu, kick_tick: int | None, impulse: Sequence[float]):
@@ -492,11 +575,15 @@ def f1_run(
     plant=None,
     kick: bool = True,
     kick_ns: float = KICK_NS,
+    start: Sequence[float] | None = None,
+    end: Sequence[float] | None = None,
 ) -> dict:
     """The Paper F path with ``controller`` on ``plant`` (a reproduce ``Plant``, None: the
     nominal plant): the crane at rest at the path's start with ``payload`` on a 1 m wire, the
     path, F1_SETTLE_S at its end, a downward payload impulse (``kick``), F1_AFTER_KICK_S more.
-    Returns the recorded columns and where the phases begin (ticks)."""
+    ``start`` / ``end``: other (main, knuckle, telescope) strokes for the path's ends than
+    the Paper F path's (the robustness checks). Returns the recorded columns and where the
+    phases begin (ticks)."""
     from plant_emulator.model import CraneEmulator
     from plant_emulator.params import load_emulator
     from runtime.apps.sim import simulate_path
@@ -506,19 +593,27 @@ def f1_run(
     cfg = load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml")
     axes = ("slew", "main", "knuckle", "telescope")
     spec = load_path(CONFIG_DIR / "paths" / f"{F1_PATH}.yaml", cfg.crane, axes)
-    start = [spec.start[a] for a in axes]
-    points = spec.resolve(start)
+    pose = dict(spec.start)
+    if start is not None:
+        pose.update(zip(axes[1:], (float(v) for v in start), strict=True))
+    start_q = [pose[a] for a in axes]
+    points = spec.resolve(start_q)
+    if end is not None:
+        points = [[points[-1][0], *(float(v) for v in end)]]
+    start = start_q
     segments = Chain(cfg, profile=False).block("path").plan(start, points)
     end_tick = round(sum(s.duration for s in segments) / cfg.ts)
     kick_tick = end_tick + round(F1_SETTLE_S / cfg.ts)
     params = load_emulator() if plant is None else plant.params()
     emu = CraneEmulator(params)
-    emu.reset(pose=dict(spec.start), payload_mass=payload, wire_length=F1_WIRE)
+    emu.reset(pose=pose, payload_mass=payload, wire_length=F1_WIRE)
     hal = _kicked_hal(emu, kick_tick if kick else None, (0.0, 0.0, -kick_ns * payload / F1_PAYLOAD))
     index = Chain(cfg, profile=False).signal_index
     wanted = [f"path.x_ref_{a}" for a in axes] + [f"x_{a}" for a in axes]
     wanted += [
-        s for s in ("defl.dx_main", "defl.dx_knuckle", "defl.flag", "bp_main.y") if s in index
+        s
+        for s in ("defl.dx_main", "defl.dx_knuckle", "defl.flag", "bp_main.y", "u_comp_db.u")
+        if s in index
     ]
     res = simulate_path(
         cfg,
@@ -579,7 +674,17 @@ def _kp_l(run: dict) -> float:
     from runtime.core.chain import Chain, load_controller
 
     cfg = load_controller(CONFIG_DIR / "controllers" / f"{run['controller']}.yaml")
-    return Chain(cfg, profile=False).block("u_main_comp").weights[1]
+    chain = Chain(cfg, profile=False)
+    if "u_comp_db.u" in chain.signal_index:  # a plant's own: its gain, then its threshold
+        return chain.block("u_comp").weights[0]
+    return chain.block("u_main_comp").weights[1]
+
+
+def u_comp(run: dict) -> np.ndarray:
+    """The dynamic compensator's command added to the main valve's (Paper F Eq. 57)."""
+    if "u_comp_db.u" in run:
+        return run["u_comp_db.u"]
+    return run["bp_main.y"] * _kp_l(run)
 
 
 def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
@@ -587,8 +692,9 @@ def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
     compensator and with static + dynamic, each followed by a payload impulse at rest; and once
     without payload (the seed's own measure of deflection: with load less without)."""
     payload = F1_PAYLOAD if plant is None or plant.payload is None else plant.payload
-    runs = {k: f1_run(c, payload, plant) for k, c in F1_CONTROLLERS.items()}
-    empty = f1_run(F1_CONTROLLERS["none"], 0.0, plant, kick=False)
+    controllers = f1_controllers(plant)
+    runs = {k: f1_run(c, payload, plant) for k, c in controllers.items()}
+    empty = f1_run(controllers["none"], 0.0, plant, kick=False)
     fig: dict[str, float] = {"payload_kg": payload}
     for k, r in runs.items():
         ex, ez = static_error(r)
@@ -610,6 +716,8 @@ def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
     dyn = runs["dynamic"]
     fig["dx_main_max_mm"] = float(np.max(np.abs(dyn["defl.dx_main"]))) * 1e3
     fig["dx_knuckle_max_mm"] = float(np.max(np.abs(dyn["defl.dx_knuckle"]))) * 1e3
+    # 1: the plant's own dynamic compensator (its identification), 0: the nominal one
+    fig["dynamic_own"] = float(controllers["dynamic"] != F1_CONTROLLERS["dynamic"])
     series: dict = {}
     if traces:
         kick_s = dyn["kick_tick"] * TS
@@ -629,7 +737,7 @@ def f1_evaluate(plant, traces: bool) -> tuple[dict, dict]:
                 "knuckle": (0.0, dyn["defl.dx_knuckle"] * 1e3),
             },
             "c: dynamic compensator u_comp (Fig. 24b)": {
-                "u_comp": (0.0, dyn["bp_main.y"] * _kp_l(dyn)),
+                "u_comp": (0.0, u_comp(dyn)),
             },
             "d: tip z after the payload impulse [mm] (Fig. 29)": after,
             "_spans": [((dyn["kick_tick"] - 200) * TS, dyn["kick_tick"] * TS)],
@@ -657,6 +765,8 @@ def f1_judge(fig: dict, kind: str) -> tuple[str, bool]:
         f"zeta {fig['static_zeta']:.3f} at {fig['static_omega_d']:.1f} rad/s -> "
         f"{fig['dynamic_zeta']:.3f} at {fig['dynamic_omega_d']:.1f} rad/s)"
     )
+    if fig.get("dynamic_own"):
+        text += "; dynamic compensator on this plant's identification (deflection_*_lab)"
     return text, ok
 
 

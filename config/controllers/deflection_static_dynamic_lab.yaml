@@ -1,0 +1,63 @@
+# deflection_static_dynamic for the lab plant (config/emulator/lab.yaml): the same chain with
+# the plant's own identification, as the seed ran its laboratory crane on its own parameters
+# (Paper F Table 6 deadbands identified on it, Table 7 "parameters used in laboratory", the
+# tip frequency measured on it, Eq. 54). `crane deflection identify --plant lab` writes
+# config/deflection/tip_frequency_lab.yaml: the tip's curve on this plant and its main valve's
+# small openings, which the compensator's signal needs and the nominal plant's valve gives
+# ideally. Measured (F1 path's end, 581 kg, `crane deflection identify`): the compensator's
+# commands of 0.02-0.12 deliver a flow gain of 0.475 of Qmax u here against 0.950 on the
+# nominal plant (the progressive flow curve, 0.3; the directional gains; the counterbalance
+# valve in-stroke), and stay shut below u = 0.0267 against 0.0181 (the valve's 3 % hysteresis
+# is a play of 0.015 at the spool, 0.02 in the chain's command after the deadband
+# compensation; the dead time and ramp delay the rest). Through that valve kpL = 0.02 1/bar
+# gave the flex mode a third of the damping it gets on the nominal plant (F1 decay 1.6x
+# instead of >= 2x). The compensator's output is therefore made the nominal one as the
+# cylinder sees it, without touching the position loop's own deadband compensation:
+#   gain      kpL x 0.950 / 0.475 = 2.0 x 2e-7 = 4.0e-7 1/Pa (the nominal loop gain kept);
+#   threshold 0.0267 - 0.0181 = 0.0086: the compensator's own continuous deadband
+#             compensation (Paper F Eq. 66, transition 0.005, above the band-pass's
+#             pressure-noise output of about 0.003), so its small commands open the valve.
+# tests/test_deflection.py checks these numbers against the identification file.
+name: deflection_static_dynamic_lab
+crane: crane_hmf2020k4.yaml
+period_ms: 10
+scheduler: {overrun_policy: skip, max_consecutive_overruns: 5, warmup_ticks: 100}
+inputs: [x_slew, x_main, x_knuckle, x_telescope, p_main_a, p_main_b, p_knuckle_a, p_knuckle_b]
+outputs: [u_slew, u_main, u_knuckle, u_telescope]
+blocks:
+  - name: path
+    type: path_generator
+    axes: [slew, main, knuckle, telescope]
+  - {name: pl_knuckle, type: load_pressure, axis: knuckle, connect: {p_a: p_knuckle_a, p_b: p_knuckle_b}}
+  - {name: pl_knuckle_lp, type: low_pass, params: {wf: 2.0}, connect: {x: pl_knuckle.p_load}}
+  - name: defl
+    type: deflection_static
+    params: {weights: deflection/static_nn.yaml}
+    connect:
+      x_ref_main: path.x_ref_main
+      x_ref_knuckle: path.x_ref_knuckle
+      x_ref_telescope: path.x_ref_telescope
+      x_knuckle: x_knuckle
+      p_load_knuckle: pl_knuckle_lp.y
+  - {name: pff_slew, type: position_feedforward, axis: slew, connect: {x_ref: path.x_ref_slew, v_ref: path.v_ref_slew, x: x_slew}}
+  # Paper F Table 7 gains, as deflection_none (which says why the telescope's kff_in is 2.5
+  # and the deadbands' transition 0.002)
+  - {name: pff_main, type: position_feedforward, axis: main, params: {kp: 15.0}, connect: {x_ref: defl.x_ref_main, v_ref: path.v_ref_main, x: x_main}}
+  - {name: pff_knuckle, type: position_feedforward, axis: knuckle, params: {kp: 20.0}, connect: {x_ref: defl.x_ref_knuckle, v_ref: path.v_ref_knuckle, x: x_knuckle}}
+  - {name: pff_telescope, type: position_feedforward, axis: telescope, params: {kp: 2.0, kff_in: 2.5}, connect: {x_ref: path.x_ref_telescope, v_ref: path.v_ref_telescope, x: x_telescope}}
+  # the dynamic compensator on the main cylinder
+  - {name: pl_main, type: load_pressure, axis: main, connect: {p_a: p_main_a, p_b: p_main_b}}
+  - {name: tip_w, type: tip_frequency, params: {curve: deflection/tip_frequency_lab.yaml}, connect: {x_t: x_telescope}}
+  - {name: bp_main, type: band_pass_adaptive, params: {wf_min: 2.0, wf_max: 30.0}, connect: {x: pl_main.p_load, wf: tip_w.wf}}
+  # -kpL with the lab valve's gain (above), then its threshold
+  - {name: u_comp, type: sum, params: {weights: [-4.0e-7]}, connect: {x0: bp_main.y}}
+  - {name: u_comp_db, type: deadband_continuous, params: {u_out: 0.0086, u_in: -0.0086, transition: 0.005}, connect: {u: u_comp.y}}
+  - {name: u_main_comp, type: sum, params: {weights: [1.0, 1.0]}, connect: {x0: pff_main.u, x1: u_comp_db.u}}
+  - {name: deadband_main, type: deadband_continuous, axis: main, params: {transition: 0.002}, connect: {u: u_main_comp.y}, outputs: {u: u_main}}
+  - for_each: [slew, knuckle, telescope]
+    name: deadband_<axis>
+    type: deadband_continuous
+    axis: <axis>
+    params: {transition: 0.002}
+    connect: {u: pff_<axis>.u}
+    outputs: {u: u_<axis>}
