@@ -1,7 +1,8 @@
 """Real-time factor of the plant emulator (simulated seconds per wall-clock second).
 
-Full model at h = 0.2 ms (50 sub-steps per 10 ms tick): the compiled kernel alone, the whole
-in-process `step()` (kernel + ground truth + sensor model), the same code uncompiled
+Full model at each plant file's step h: the compiled kernel alone (holding the commands
+`step()` gets, so the same motion), the whole in-process `step()` (kernel + ground truth +
+sensor model) on the nominal, lab and eha plants, the same code uncompiled
 (NUMBA_DISABLE_JIT=1, in a subprocess), and the first-call compile time with and without
 numba's on-disk cache. Each figure is the best of several repeats, because shared machines are
 noisy. Run: .venv/bin/python benchmarks/bench_emulator.py
@@ -21,6 +22,7 @@ t0 = time.perf_counter()
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import load_emulator
 from plant_emulator import kernel as K
+from plant_emulator import layout as L
 emu = CraneEmulator(load_emulator(sys.argv[4]))
 emu.reset(pose={"main": 1.35, "knuckle": 1.75, "telescope": 2.5}, payload_mass=200.0)
 for a in emu.drives.names:  # EHA plant: drives enabled, poppets open, so the EHAs work
@@ -32,7 +34,8 @@ cmd = [0.4, 0.5, -0.4, 0.3, 0.0]
 best = 1e9
 for _ in range(repeats):
     t = time.perf_counter()
-    if mode == "kernel":
+    if mode == "kernel":  # the same commands as step() holds, so the same motion
+        emu.U[L.U_VALVE : L.U_VALVE + len(cmd)] = cmd
         args = emu.work.args()
         for _ in range(ticks):
             K.advance(emu.y, emu.P, emu.U, emu.n_sub, emu.h, *args)
@@ -40,13 +43,14 @@ for _ in range(repeats):
         for _ in range(ticks):
             emu.step(cmd)
     best = min(best, time.perf_counter() - t)
-print(ready, ticks * emu.params.tick_s / best)
+print(ready, ticks * emu.params.tick_s / best, emu.h)
 """
 
 
 def run(
     mode: str, ticks: int, repeats: int, env: dict | None = None, plant: str = "nominal"
 ) -> tuple[float, float]:
+    """(start-up s, real-time factor); the plant's step h in ``STEP[plant]``."""
     out = subprocess.run(
         [sys.executable, "-c", CHILD, mode, str(ticks), str(repeats), plant],
         capture_output=True,
@@ -54,7 +58,11 @@ def run(
         env={**os.environ, **(env or {})},
         check=True,
     ).stdout.split()
+    STEP[plant] = float(out[2])
     return float(out[0]), float(out[1])
+
+
+STEP: dict[str, float] = {}
 
 
 def main() -> None:
@@ -65,21 +73,23 @@ def main() -> None:
     for p in cache.glob("kernel.*.nb*"):
         p.unlink()
     cold, _ = run("kernel", 10, 1)
-    warm, kernel_rtf = run("kernel", 1000, 5)
+    warm, _ = run("kernel", 10, 1)
     _, plain_rtf = run("step", 5, 1, {"NUMBA_DISABLE_JIT": "1"})
     print(f"start-up incl. compile, empty cache : {cold:6.1f} s")
     print(f"start-up with numba's disk cache     : {warm:6.1f} s")
-    print(f"real-time factor, compiled kernel    : {kernel_rtf:6.0f}x   (nominal plant)")
-    _, eha_kernel_rtf = run("kernel", 1000, 5, plant="eha")
-    print(f"real-time factor, compiled kernel    : {eha_kernel_rtf:6.0f}x   (eha plant)")
+    steps = {}
     for plant in ("nominal", "lab", "eha"):
-        _, step_rtf = run("step", 1000, 5, plant=plant)
+        _, kernel_rtf = run("kernel", 1000, 5, plant=plant)
+        _, step_rtf = steps[plant] = run("step", 1000, 5, plant=plant)
+        h = STEP[plant]
         print(
-            f"real-time factor, step(), {plant:8s}  : {step_rtf:6.0f}x   (goal >= 200x; kernel +"
-            " truth + sensors)"
+            f"{plant:8s} (h = {h * 1e3:.4g} ms, {round(0.01 / h)} sub-steps): compiled kernel "
+            f"{kernel_rtf:4.0f}x, step() {step_rtf:4.0f}x (goal >= 200x; kernel + truth + "
+            f"sensors), the Python side of step() {1e6 * (0.01 / step_rtf - 0.01 / kernel_rtf):.1f}"
+            " us per tick"
         )
     print(f"real-time factor, uncompiled step()  : {plain_rtf:6.2f}x")
-    print(f"compiled / uncompiled                : {step_rtf / plain_rtf:6.0f}x")
+    print(f"compiled / uncompiled                : {steps['nominal'][1] / plain_rtf:6.0f}x")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ PATH_S = 55.0  # about what demo.yaml plans (plus the 2 s settle: 54.8 s simulat
 STARTUP = r"""
 import time
 t0 = time.perf_counter()
+import numba
+t_numba = time.perf_counter() - t0
 from config import CONFIG_DIR
 from io_drivers.sim import SimHal
 from plant_emulator.model import CraneEmulator
@@ -35,24 +37,31 @@ from runtime.core.chain import load_controller
 from runtime.core.paths import load_path
 cfg = load_controller(CONFIG_DIR / "controllers" / "path_p_ff.yaml")
 spec = load_path(CONFIG_DIR / "paths" / "demo.yaml", cfg.crane, ("slew", "main", "knuckle"))
-emu = CraneEmulator(load_emulator())
+params = load_emulator()
+t = time.perf_counter()
+emu = CraneEmulator(params)
+t_emu = time.perf_counter() - t
 emu.reset(pose=spec.start, payload_mass=62.5)
 SimHal(emu)
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, t_numba, t_emu)
 """
 
 
-def startup(repeats: int) -> tuple[float, float]:
-    """(median wall time of the whole process, median in-process time to ready)."""
-    walls, inner = [], []
+def startup(repeats: int) -> tuple[float, float, float, float]:
+    """Medians: (wall time of the whole process, in-process time to ready, of it importing
+    numba, of it building the emulator: numba's first load of its cached kernels)."""
+    walls, inner, numba, emu = [], [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
         out = subprocess.run(
             [sys.executable, "-c", STARTUP], capture_output=True, text=True, check=True, cwd=ROOT
         )
         walls.append(time.perf_counter() - t)
-        inner.append(float(out.stdout.split()[-1]))
-    return statistics.median(walls), statistics.median(inner)
+        ready, t_numba, t_emu = (float(v) for v in out.stdout.split()[-3:])
+        inner.append(ready)
+        numba.append(t_numba)
+        emu.append(t_emu)
+    return tuple(statistics.median(v) for v in (walls, inner, numba, emu))  # type: ignore[return-value]
 
 
 def batch_path(repeats: int, step_s: float | None = None) -> dict:
@@ -152,10 +161,12 @@ def main() -> None:
     args = ap.parse_args()
     py = platform.python_version()
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {py}")
-    wall, ready = startup(args.repeats)
+    wall, ready, t_numba, t_emu = startup(args.repeats)
     print(
         f"start-up (interpreter, imports, configs, emulator built, first sample): median "
-        f"{wall:.2f} s per process, {ready:.2f} s of it after the interpreter (goal <= 0.5 s)"
+        f"{wall:.2f} s per process, {ready:.2f} s of it after the interpreter (goal <= 0.5 s): "
+        f"importing numba and numpy {t_numba:.2f} s, building the emulator (numba loading "
+        f"its cached kernels) {t_emu:.2f} s"
     )
     b = batch_path(args.repeats)
     print(

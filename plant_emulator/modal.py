@@ -87,9 +87,9 @@ def _jacobi(a, v):
 
 @njit(cache=True)
 def flex_mode(lower, stiff, flex, shape):
-    """The undamped mode of M (factor ``lower``) and the diagonal stiffness ``stiff`` whose
-    strain energy lies most in coordinate ``flex``; fills ``shape`` (normalised to 1 there)
-    and returns (omega^2, modal mass)."""
+    """The undamped mode of M (factor ``lower``, of which only the lower triangle is read)
+    and the diagonal stiffness ``stiff`` whose strain energy lies most in coordinate
+    ``flex``; fills ``shape`` (normalised to 1 there) and returns (omega^2, modal mass)."""
     li = np.zeros((N, N))
     _lower_inverse(lower, li)
     a = np.zeros((N, N))  # L^-1 K L^-T, symmetric

@@ -312,15 +312,16 @@ class CraneEmulator:
         y = self.y if y is None else y
         w = self._modal_work
         K.dynamics(y, self.P, self.U, 0.0, *w.args())
-        lower = np.tril(w.M)  # dynamics() leaves the Cholesky factor of M in place
         stiff = np.zeros(5)
         for c, coord in enumerate(L.CYL_COORD):
-            k = self._oil_stiffness(c, w.wk[K.W_CYL_X + c], bristles=False)
+            k = self._oil_stiffness(c, w.wk.item(K.W_CYL_X + c), bristles=False)
             stiff[coord] = k * (self.P[L.P_PINION] ** 2 if c == 0 else 1.0)
         stiff[3] = self.P[L.P_K_FLEX]
         shape = np.zeros(5)
-        # plain loops, not LAPACK: the same bits in every process (plant_emulator.modal)
-        w2, mass = modal.flex_mode(lower, stiff, 3, shape)
+        # plain loops, not LAPACK: the same bits in every process (plant_emulator.modal).
+        # dynamics() leaves the Cholesky factor of M in w.M's lower triangle, the only part
+        # flex_mode reads (no np.tril copy: this runs every FLEX_SIZING_TICKS ticks)
+        w2, mass = modal.flex_mode(w.M, stiff, 3, shape)
         return math.sqrt(w2), mass, shape
 
     def size_flex_damper(self) -> None:

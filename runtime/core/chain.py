@@ -235,6 +235,12 @@ class Chain:
         self.signals = [0.0] * len(index)
         self.n_inputs = len(cfg.inputs)
         self._out_idx = tuple(index[n] for n in cfg.outputs)
+        # the output slots in one call, always as a sequence (itemgetter of one is a value)
+        self._take_outputs = (
+            itemgetter(*self._out_idx)
+            if len(self._out_idx) > 1
+            else (lambda s, i=self._out_idx: [s[j] for j in i])
+        )
         self.outputs = [0.0] * len(cfg.outputs)
         self._plan = tuple(_plan_entry(n) for n in self.nodes)
         self._layout = tuple((n.name, n.type) for n in self.nodes)
@@ -367,8 +373,7 @@ class Chain:
                     for j, i in outs:
                         s[i] = r[j]
         out = self.outputs
-        for j, i in enumerate(self._out_idx):
-            out[j] = s[i]
+        out[:] = self._take_outputs(s)
         return out
 
     def reset(self) -> None:
