@@ -240,3 +240,107 @@ class StaticDeflectionCompensation(Block):
         out[4], out[5] = dx, dz
         out[6] = float(flag)
         return out
+
+
+# the load-scheduled curve's coefficients (config/deflection/tip_frequency*.yaml, fit:)
+LOAD_CURVE_KEYS = ("a2", "a1", "a0", "b1", "b0", "x_min", "x_max", "tau_min", "tau_max")
+
+
+class LoadScheduledTipFrequency(Block):
+    """The tip's eigenfrequency scheduled on the telescope and the knuckle's load torque:
+    Paper F Eq. 54 and 58 generalised to the payload, beyond the seed (which identified
+    w(x_t) at one payload, 581 kg, and named lighter payloads as further work, sec. 8).
+
+    The flex mode is a stiffness against a mass: w^2 = k(x_t) / m(x_t, payload). The
+    payload adds to the mass at the tip and, at a pose, to the knuckle's load torque in
+    proportion (tau_k = tau_0 + m_payload g r), so 1/w^2 is linear in tau_k at each
+    extension:
+        1 / w_f^2 = (a2 x_t^2 + a1 x_t + a0) + (b1 x_t + b0) tau_k / (10^4 N m)
+    tau_k = p_L,k A_a,k dx_k/dtheta_k as the static compensator computes it (Paper F
+    Eq. 52; the knuckle cylinder's load pressure, low-passed in the chain). The seed's
+    quadratic in x_t is this curve at one payload; ``crane deflection identify`` fits all
+    five coefficients over payloads 150-581 kg (the network's range) and poses.
+
+    x_t and tau_k are clamped to the range the curve was fitted on, and ``clamped`` is 1
+    in a tick where either was (or an input was not finite: then the range's middle).
+    Stateless.
+    """
+
+    inputs = ("x_t", "x_knuckle", "p_load_knuckle")
+    outputs = ("wf", "clamped")
+    parameters = (
+        Param("curve", kind="text"),
+        *(Param(k) for k in LOAD_CURVE_KEYS),
+        positive("area_a"),
+    )
+
+    def __init__(
+        self,
+        geometry: CraneGeometry,
+        a2: float,
+        a1: float,
+        a0: float,
+        b1: float,
+        b0: float,
+        x_min: float,
+        x_max: float,
+        tau_min: float,
+        tau_max: float,
+        area_a: float,
+        curve: str = "",
+    ) -> None:
+        self.geometry = geometry
+        self.curve = curve
+        self.a = (self.check("a2", a2), self.check("a1", a1), self.check("a0", a0))
+        self.b = (self.check("b1", b1), self.check("b0", b0))
+        self.x_min, self.x_max = self.check("x_min", x_min), self.check("x_max", x_max)
+        self.tau_min = self.check("tau_min", tau_min)
+        self.tau_max = self.check("tau_max", tau_max)
+        self.area_a = self.check("area_a", area_a)
+        if not self.x_min < self.x_max:
+            raise ParameterError(
+                f"tip frequency: 'x_min' ({x_min}) must be below 'x_max' ({x_max})"
+            )
+        if not self.tau_min < self.tau_max:
+            raise ParameterError(
+                f"tip frequency: 'tau_min' ({tau_min}) must be below 'tau_max' ({tau_max})"
+            )
+        for x in (self.x_min, 0.5 * (self.x_min + self.x_max), self.x_max):
+            for tau in (self.tau_min, self.tau_max):
+                inv = self._inv_w2(x, tau)
+                if not inv > 0.0:
+                    raise ParameterError(
+                        f"tip frequency: the curve gives 1/w_f^2 = {inv:.4g} s^2 at x_t = "
+                        f"{x:.4g} m, tau_k = {tau:.4g} N m; it must be > 0 over the fitted range"
+                    )
+        self._out = [0.0, 0.0]
+
+    def _inv_w2(self, x_t: float, tau: float) -> float:
+        a2, a1, a0 = self.a
+        b1, b0 = self.b
+        return (a2 * x_t + a1) * x_t + a0 + (b1 * x_t + b0) * tau * 1e-4
+
+    def step(self, x_t: float, x_knuckle: float, p_load: float) -> list[float]:
+        out = self._out
+        clamped = 0.0
+        if not x_t >= self.x_min:  # NaN too: the lowest extension, and say so
+            x_t, clamped = self.x_min, 1.0
+        elif x_t > self.x_max:
+            x_t, clamped = self.x_max, 1.0
+        kn = self.geometry.knuckle
+        tau = math.nan
+        if math.isfinite(x_knuckle) and math.isfinite(p_load):
+            xk = min(max(x_knuckle, kn.x_min), kn.x_max)
+            try:
+                tau = p_load * self.area_a * kn.theta_dagger(xk)
+            except ValueError:
+                tau = math.nan
+        if not math.isfinite(tau):
+            tau, clamped = 0.5 * (self.tau_min + self.tau_max), 1.0
+        elif tau < self.tau_min:
+            tau, clamped = self.tau_min, 1.0
+        elif tau > self.tau_max:
+            tau, clamped = self.tau_max, 1.0
+        out[0] = 1.0 / math.sqrt(self._inv_w2(x_t, tau))
+        out[1] = clamped
+        return out
