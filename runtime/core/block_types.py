@@ -17,7 +17,13 @@ from control_blocks.anti_swing import AntiSwingVelocity
 from control_blocks.arithmetic import Saturation, WeightedSum
 from control_blocks.base import Block
 from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandCompensation
-from control_blocks.deflection import LoadPressure, StaticDeflectionCompensation, TipFrequency
+from control_blocks.deflection import (
+    LOAD_CURVE_KEYS,
+    LoadPressure,
+    LoadScheduledTipFrequency,
+    StaticDeflectionCompensation,
+    TipFrequency,
+)
 from control_blocks.eha import EhaSpeedCommand, LoadHoldingLogic
 from control_blocks.feedback import PositionFeedback, PositionFeedforward
 from control_blocks.filters import AdaptiveBandPass, HighPass, LowPass
@@ -199,6 +205,21 @@ def _tip_frequency(p: Section, axis: str | None, ctx: BuildContext) -> TipFreque
     return TipFrequency(*(src.number(k, defaults[k]) for k in keys))
 
 
+def _tip_frequency_load(
+    p: Section, axis: str | None, ctx: BuildContext
+) -> LoadScheduledTipFrequency:
+    """A curve file of `crane deflection identify` with the load coefficients (fit: a2 .. b0);
+    an older file without them is refused, naming the missing key."""
+    path, src = _data_file(p, "curve")
+    src = src.section("fit")
+    return LoadScheduledTipFrequency(
+        ctx.crane.geometry,
+        *(src.number(k) for k in LOAD_CURVE_KEYS),
+        area_a=p.number("area_a", 0.017671),  # the knuckle's piston, as deflection_static
+        curve=str(path),
+    )
+
+
 # Paper D Table 2 (cylinders), Table 5 (pump), Table 6 (kp, kpf, wpf); the drive's speed limit
 # as the eha plant's (assumption there: the AM8064R's rated 3000 rpm)
 _EHA_CYLINDERS = {"main": (0.160, 0.100), "knuckle": (0.150, 0.100)}
@@ -245,6 +266,7 @@ BLOCK_TYPES: dict[str, BlockType] = {
     "high_pass": BlockType(HighPass, _high_pass),
     "load_pressure": BlockType(LoadPressure, _load_pressure, axis=True),
     "tip_frequency": BlockType(TipFrequency, _tip_frequency),
+    "tip_frequency_load": BlockType(LoadScheduledTipFrequency, _tip_frequency_load),
     "deflection_static": BlockType(StaticDeflectionCompensation, _deflection_static),
     "low_pass": BlockType(LowPass, lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf"))),
     "band_pass_adaptive": BlockType(
