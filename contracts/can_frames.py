@@ -3,8 +3,10 @@
 Shared by the controller's CAN driver and the emulator's CAN devices: both sides use the same
 DBC through cantools. Every periodic frame carries a 4-bit alive counter and a CRC-8
 (SAE J1850, from crccheck) over bytes 0-6 and the identifier's low byte, in byte 7.
-``decode`` refuses a frame with the wrong length, a bad checksum or a value outside its
-signal's range, with the reason; counter continuity is checked per message by ``Counters``.
+``decode`` refuses a frame of another format than its message's (an extended, remote or CAN FD
+frame whose identifier's number is one of the map's standard ones: another node's, not ours),
+with the wrong length, a bad checksum or a value outside its signal's range, with the reason;
+counter continuity is checked per message by ``Counters``.
 """
 
 from __future__ import annotations
@@ -61,6 +63,12 @@ class MessageMap:
         m = self._by_id.get(msg.arbitration_id)
         if m is None:
             raise FrameError("unknown_id", f"unknown frame id 0x{msg.arbitration_id:03X}")
+        if (
+            bool(msg.is_extended_id) != m.is_extended_frame
+            or msg.is_remote_frame
+            or bool(msg.is_fd) != bool(m.is_fd)
+        ):  # the number of one of ours, but not our frame (a 29-bit id, a request, FD)
+            raise FrameError("format", f"{m.name}: not a frame of its format")
         if msg.dlc != m.length or len(msg.data) != m.length:
             raise FrameError("length", f"{m.name}: length {msg.dlc}, expected {m.length}")
         if m.frame_id in self._with_crc and msg.data[7] != checksum(m.frame_id, msg.data):

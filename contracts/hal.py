@@ -23,6 +23,7 @@ from contracts.signals import ACTUATORS, VALVES
 __all__ = [
     "VALVES",
     "ChannelHealth",
+    "DriveOffWatch",
     "Faults",
     "Hal",
     "HalError",
@@ -211,6 +212,15 @@ DRIVE_FAULT_CODES = {
     7: "command timeout",
 }
 DRIVE_SW_FAULT = 1 << 3  # status word (0x6041) bit 3: fault
+DRIVE_SW_OPERATION_ENABLED = 1 << 2  # bit 2: operation enabled (the power stage drives)
+DRIVE_SW_LH_OPEN = 1 << 8  # bit 8: the load-holding poppets are open
+# A drive commanded off (disabled, poppets shut) that still says it operates, or that its
+# poppets are open, after this much of its own reporting time ignores its commands: a fault.
+# A drive reacts in a cycle and a poppet shuts in 30-50 ms; a drive left enabled by a
+# controller that went away disables itself after its command watchdog's 0.1 s, plus the
+# reports in flight. Counted in the drive's reports (each stands for its message's cycle),
+# not in the host's time, so a slow host or a report drained late cannot trip it.
+DRIVE_OFF_GRACE_S = 0.15
 
 
 def drive_fault_text(code: int) -> str:
@@ -236,6 +246,45 @@ def drive_faults(
     if dc_link_v is not None and not dc_link_v <= dc_link_max_v:  # NaN too
         out.append(f"drive {actuator}: DC-link overvoltage (above {dc_link_max_v:g} V)")
     return out
+
+
+class DriveOffWatch:
+    """Drives that go on operating after they were commanded off: ``commanded(a, on)`` with
+    each command sent, ``report(...)`` with each report; the fault texts it returns are the
+    same on every HAL. A report's ``period_s`` is the time it stands for (its message's
+    cycle); reports are summed from the last command that enabled the drive."""
+
+    def __init__(self) -> None:
+        self._on: dict[str, bool] = {}
+        self._off_s: dict[tuple[str, str], float] = {}
+
+    def commanded(self, actuator: str, on: bool) -> None:
+        if on and not self._on.get(actuator, False):
+            for k in [k for k in self._off_s if k[0] == actuator]:
+                del self._off_s[k]
+        self._on[actuator] = on
+
+    def report(
+        self,
+        actuator: str,
+        period_s: float,
+        operation_enabled: bool = False,
+        lh_open: bool = False,
+        kind: str = "",
+    ) -> list[str]:
+        if self._on.get(actuator, False):
+            return []
+        out = []
+        for what, live, text in (
+            ("op", operation_enabled, f"drive {actuator} operates although commanded off"),
+            ("lh", lh_open, f"drive {actuator}: load-holding poppets open, commanded shut"),
+        ):
+            if live:
+                key = (actuator, what + kind)
+                t = self._off_s[key] = self._off_s.get(key, 0.0) + max(period_s, 0.0)
+                if t > DRIVE_OFF_GRACE_S + 1e-9:
+                    out.append(text)
+        return out
 
 
 def drive_setpoint(commands: Mapping[str, float], actuator: str) -> tuple[float, bool]:

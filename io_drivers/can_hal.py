@@ -11,6 +11,14 @@ a few short strings and each frame costs a dict lookup. A sensor channel with no
 ``stale_periods`` of its periods reads as MISSING. ``safe_state()`` never raises: a send that
 fails is counted, and the valves' own command timeout takes them to neutral.
 
+A frame's age is its own: python-can's ``msg.timestamp`` (the kernel's receive time on
+socketcan and udp_multicast, the send time on virtual; seconds of ``time.time``) read against
+``frame_clock`` at the read and carried onto the HAL's ``clock``, so a frame drained late is
+as old as it is. A stamp that cannot be on that clock (before the HAL opened, in the future:
+a clock step, a bus with its own time base) is counted (``untimed_frames``) and the frame
+taken as received at the read. With an injected ``clock`` and no ``frame_clock`` (logical
+time in tests) every frame is stamped at the read.
+
 EHA servo drives (``drives``, from the config: a bus HAL cannot ask the plant): a DriveCmd to
 each every tick, read from the chain's outputs as the sim HAL reads them (the valve slot the
 speed share of ``max_rpm``, ``lh_<axis>`` the load-holding poppets), walking the CiA 402
@@ -18,7 +26,8 @@ enable sequence; their cylinders get no ValveCmd (they have no valve section). D
 DriveStatus2 and heartbeats are checked like sensor frames (``health()["drive_<axis>"]``) and
 kept in ``drive_state``. Faults: a fault code or the status word's fault bit, a DC-link voltage
 above ``dc_link_max_v``, a drive that stops reporting or never appears, restarts or leaves
-NMT operational, and a drive on the bus that the config does not list. ``safe_state()``
+NMT operational, a drive that goes on operating or holds its poppets open once commanded off
+(``DriveOffWatch``), and a drive on the bus that the config does not list. ``safe_state()``
 sends shutdown (power stage off, brake on, poppets shut); ``reset()`` a fault reset.
 """
 
@@ -46,6 +55,8 @@ from contracts.can_frames import (
     NMT_OPERATIONAL,
     SECTIONS,
     SENSOR_SIGNALS,
+    SW_LH_OPEN,
+    SW_OPERATION_ENABLED,
     VALVE_NAMES,
     VALVE_STATE,
     Counters,
@@ -55,6 +66,7 @@ from contracts.can_frames import (
 )
 from contracts.hal import (
     ChannelHealth,
+    DriveOffWatch,
     Faults,
     HalContext,
     Quality,
@@ -65,6 +77,7 @@ from contracts.hal import (
 from io_drivers.factory import DRIVE_KEYS, DriveOptions, drive_options
 
 CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error class "bus off"
+_STAMP_TOLERANCE_S = 0.001  # a frame stamped this much in the future or before the HAL opened
 # every drive's messages, configured or not: a drive the config does not list is a fault
 _DRIVE_MESSAGES = {
     f"{kind}_{sec}": sec.lower()
@@ -102,7 +115,11 @@ class CanHal:
         clock: Callable[[], int] = time.monotonic_ns,
         log: str | None = None,
         drives: DriveOptions | None = None,
+        frame_clock: Callable[[], float] | None = None,
     ) -> None:
+        """``frame_clock``: the clock of the frames' timestamps (default ``time.time`` with
+        the default ``clock``; with an injected ``clock`` and none, frames are stamped at the
+        read)."""
         self.bus = bus
         # every frame in and out, in python-can's candump-style .log format (or .asc, .blf)
         self._log = can.Logger(log) if log else None
@@ -112,6 +129,10 @@ class CanHal:
         self.tx_fail_ticks = tx_fail_ticks
         self.max_frames = max_frames_per_read
         self.clock = clock
+        if frame_clock is None and clock is time.monotonic_ns:
+            frame_clock = time.time
+        self.frame_clock = frame_clock
+        self.untimed_frames = 0  # frames whose timestamp is not on frame_clock
         self.channels = tuple(SENSOR_SIGNALS)
         self.faults = Faults()
         self.truth = None  # a real or remote plant: no ground truth
@@ -131,10 +152,11 @@ class CanHal:
             self._health[f"drive_{a}"] = ChannelHealth(period_s=self.mm.cycle_s("DriveStatus_Main"))
         self._enable_step = dict.fromkeys(self.drive_opts.names, 0)
         self._drive_periods = (
-            self.mm.cycle_s("DriveStatus_Main"),
-            self.mm.cycle_s("DriveStatus2_Main"),
+            self.mm.cycle_s("DriveStatus_Main") or 0.01,
+            self.mm.cycle_s("DriveStatus2_Main") or 0.02,
             self.mm.cycle_s("Heartbeat_Drive_Main") or 0.1,
         )
+        self._off = DriveOffWatch()  # a drive that goes on operating once commanded off
         # a cylinder on a drive has no valve section: neither commanded nor watched
         self._valve_sections = [
             (v, s) for v, s in zip(VALVE_NAMES, SECTIONS, strict=True) if v not in self.drive_state
@@ -151,13 +173,28 @@ class CanHal:
         self._tx_failing = 0
         self._disabled = False
         self._opened_ns = clock()
+        self._opened_wall = frame_clock() if frame_clock is not None else 0.0
 
     # ---- receive ----
     def _fault(self, text: str) -> None:
         self.faults.add(text)
 
-    def _handle(self, msg: can.Message, now: int) -> None:
+    def _rx_time(self, msg: can.Message, now: int, wall: float | None) -> int:
+        """When ``msg`` arrived, on the HAL's clock: ``now`` less its age by its own stamp."""
+        if wall is None:
+            return now
         try:
+            age = wall - float(msg.timestamp)
+        except (TypeError, ValueError, OverflowError):
+            age = math.nan
+        if not -_STAMP_TOLERANCE_S <= age <= wall - self._opened_wall + _STAMP_TOLERANCE_S:
+            self.untimed_frames += 1  # NaN too
+            return now
+        return max(now - int(max(age, 0.0) * 1e9), self._opened_ns)
+
+    def _handle(self, msg: can.Message, now: int, wall: float | None) -> None:
+        try:
+            now = self._rx_time(msg, now, wall)
             self._take(msg, now)
         except Exception as exc:  # a frame nothing above foresaw: rejected, never raised
             self.rejected += 1
@@ -244,13 +281,20 @@ class CanHal:
                 a, None, d.fault_code, d.dc_link_v, self.drive_opts.dc_link_max_v
             ):
                 self._fault(why)
+            period = self._drive_periods[1]
+            off = self._off.report(a, period, lh_open=bool(d.load_holding), kind="2")
         else:
-            d.status_word = int(sig["StatusWord"])
+            d.status_word = sw = int(sig["StatusWord"])
             d.speed_rpm = float(sig["ActualVelocity"])
             d.torque_nm = float(sig["Torque"])
             d.status_rx_ns = now
-            for why in drive_faults(a, status_word=d.status_word):
+            for why in drive_faults(a, status_word=sw):
                 self._fault(why)
+            off = self._off.report(
+                a, self._drive_periods[0], bool(sw & SW_OPERATION_ENABLED), bool(sw & SW_LH_OPEN)
+            )
+        for why in off:
+            self._fault(why)
 
     def _watch_drives(self, now: int) -> None:
         """A drive that never appears, or stops sending a status or its heartbeat, is a
@@ -271,6 +315,7 @@ class CanHal:
 
     def read(self) -> Reading:
         now = self.clock()
+        wall = self.frame_clock() if self.frame_clock is not None else None
         for _ in range(self.max_frames):
             try:
                 msg = self.bus.recv(timeout=0.0)
@@ -285,7 +330,7 @@ class CanHal:
                     self._log(msg)
                 except Exception:
                     self._fault("CAN log write failed")
-            self._handle(msg, now)
+            self._handle(msg, now, wall)
         values, ages, quality = {}, {}, {}
         for ch in self.channels:
             rx = self._rx_ns[ch]
@@ -340,10 +385,12 @@ class CanHal:
         once operating, the speed and the load-holding bit the chain asks for."""
         if self._disabled:
             self._enable_step[a] = 0
+            self._off.commanded(a, False)
             return {"TargetVelocity": 0, "ControlWord": CW_SHUTDOWN}
         step = self._enable_step[a]
         self._enable_step[a] = min(step + 1, len(ENABLE_SEQUENCE) - 1)
         cw = ENABLE_SEQUENCE[step]
+        self._off.commanded(a, cw == CW_OPERATE)
         if cw != CW_OPERATE:
             return {"TargetVelocity": 0, "ControlWord": cw}
         u, lh = drive_setpoint(commands, a)
@@ -369,6 +416,7 @@ class CanHal:
         self._send("ValveReset", {"Section": 15})
         for a in self.drive_state:
             self._enable_step[a] = 0
+            self._off.commanded(a, False)
             self._send(
                 f"DriveCmd_{a.capitalize()}", {"TargetVelocity": 0, "ControlWord": CW_FAULT_RESET}
             )
@@ -384,6 +432,7 @@ class CanHal:
             "unknown_frames": self.unknown_frames,
             "error_frames": self.error_frames,
             "tx_errors": self.tx_errors,
+            "untimed_frames": self.untimed_frames,
             **{
                 f"drive_{a}_rejected": self._health[f"drive_{a}"].rejected for a in self.drive_state
             },

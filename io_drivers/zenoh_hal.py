@@ -18,7 +18,13 @@ EHA servo drives (``drives``, from the config as on CAN): each command carries t
 words (enable, load holding from ``lh_<axis>``, a fault reset after ``reset()``), read from the
 chain's outputs as the sim HAL reads them; their speed set-point is the valve slot. Each sensor
 message must carry every listed drive's report and no other; a fault code, the status word's
-fault bit or a DC-link voltage above ``dc_link_max_v`` is a fault (the same words as on CAN).
+fault bit, a DC-link voltage above ``dc_link_max_v``, or a drive that goes on operating or
+holds its poppets open once commanded off (``DriveOffWatch``, each message one tick of its
+reports) is a fault (the same words as on CAN).
+
+A sensor message or step reply longer than ``MAX_MESSAGE_BYTES`` is rejected unread (reason
+``too_large``): a real one is about 2 KB, and a peer's 50 MB one would cost the loop tens of
+milliseconds to copy and parse.
 """
 
 from __future__ import annotations
@@ -43,7 +49,10 @@ from contracts.emulator import (
     error_text,
 )
 from contracts.hal import (
+    DRIVE_SW_LH_OPEN,
+    DRIVE_SW_OPERATION_ENABLED,
     ChannelHealth,
+    DriveOffWatch,
     Faults,
     HalContext,
     HalError,
@@ -61,6 +70,7 @@ _astuple = msgspec.structs.astuple
 # advance by elapsed time / period plus this slack, never more (a peer claiming seq 10**9
 # would otherwise make every genuine sample after it look like a step backwards).
 SEQ_SLACK = 50
+MAX_MESSAGE_BYTES = 64 * 1024  # a sensor message with two drives is about 2.3 KB
 
 
 class ZenohHal:
@@ -114,6 +124,7 @@ class ZenohHal:
         for a in self.drive_opts.names:
             self._health[f"drive_{a}"] = ChannelHealth(period_s=period_s)
         self._fault_reset = False  # the next command carries a fault reset to every drive
+        self._off = DriveOffWatch()  # a drive that goes on operating once commanded off
         self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
         deadline = time.monotonic() + connect_timeout_s
         while not list(self.session.liveliness().get(f"{self._base}/alive", timeout=0.5)):
@@ -136,7 +147,7 @@ class ZenohHal:
             while self._last_seq < 0:
                 sample = self._sub.try_recv()
                 if sample is not None:
-                    self._take(sample.payload.to_bytes(), time.monotonic_ns())
+                    self._take_sample(sample, time.monotonic_ns())
                 elif time.monotonic() > deadline:
                     self.session.close()
                     raise HalError(f"the emulator node on {self._base} publishes no sensor samples")
@@ -148,6 +159,13 @@ class ZenohHal:
         self.rejected += 1
         for h in self._hl:
             h.reject(reason)
+
+    def _take_sample(self, sample, now: int) -> bool:
+        """A received sample, refused unread when it is larger than any real message."""
+        if len(sample.payload) > MAX_MESSAGE_BYTES:
+            self._reject_all("too_large")
+            return False
+        return self._take(sample.payload.to_bytes(), now)
 
     def _take(self, raw: bytes, now: int) -> bool:
         """Check one sensor message and take what passes; False when it is rejected whole."""
@@ -203,6 +221,13 @@ class ZenohHal:
                 a, st.status_word, st.fault, st.dc_link_v, self.drive_opts.dc_link_max_v
             ):
                 self.faults.add(why)
+            for why in self._off.report(
+                a,
+                self.period_s,
+                bool(st.status_word & DRIVE_SW_OPERATION_ENABLED),
+                st.lh_open or bool(st.status_word & DRIVE_SW_LH_OPEN),
+            ):
+                self.faults.add(why)
 
     def read(self) -> Reading:
         now = time.monotonic_ns()
@@ -210,7 +235,7 @@ class ZenohHal:
             try:
                 sample = self._sub.try_recv()
                 if sample is not None:
-                    self._take(sample.payload.to_bytes(), now)
+                    self._take_sample(sample, now)
             except Exception as exc:  # a transport error is a fault, never an exception
                 self.faults.add(f"Zenoh receive error: {type(exc).__name__}")
         limit = self.stale_periods * self.period_s
@@ -238,8 +263,12 @@ class ZenohHal:
             err = error_text(replies[0].err.payload.to_bytes()) if replies else "no reply"
             self.faults.add(f"emulator step failed: {err}")
             return
+        payload = replies[0].ok.payload
+        if len(payload) > 2 * MAX_MESSAGE_BYTES:  # sensors and truth
+            self._reject_all("too_large")
+            return
         try:
-            reply = self._step_decoder.decode(replies[0].ok.payload.to_bytes())
+            reply = self._step_decoder.decode(payload.to_bytes())
         except msgspec.DecodeError:
             self._reject_all("malformed")
             return
@@ -272,6 +301,7 @@ class ZenohHal:
         for a in self.drive_state:
             _, lh = drive_setpoint(commands, a)
             on = not self._disabled
+            self._off.commanded(a, on)
             out[a] = DriveCommand(enable=on, load_holding=on and lh, fault_reset=reset)
         return out
 

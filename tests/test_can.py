@@ -133,7 +133,9 @@ def test_bad_frames_are_rejected_counted_and_never_raise(rig):
     good = frame(mm, "Stroke_Main", {"Position": 1.7, "Velocity": 0.0}, 0)
     short = can.Message(arbitration_id=0x181, data=good.data[:5], is_extended_id=False)
     bad_crc = can.Message(
-        arbitration_id=0x181, data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0xFF])
+        arbitration_id=0x181,
+        data=bytes(good.data[:7]) + bytes([good.data[7] ^ 0xFF]),
+        is_extended_id=False,  # python-can's default is a 29-bit id: not this message's
     )
     out_of_range = frame(mm, "Stroke_Telescope", {"Position": 5.0, "Velocity": 0.0}, 0)
     out_of_range.data[0:4] = (9_000_000).to_bytes(4, "little")  # 9 m: above the DBC maximum
