@@ -7,7 +7,8 @@ for exactly one controller period, so the run is lockstep and reproducible.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
+from operator import itemgetter
 from pathlib import Path
 
 from config import ConfigError, Section, show
@@ -44,28 +45,70 @@ class SimHal:
         self.sample, self.truth = emu.step(self._cmd)  # one tick at rest: the first sample
 
     def read(self) -> Reading:
-        s: SensorSample = self.sample
         self._reads += 1
+        return SampleReading(self, self.sample)
+
+    def reading_of(self, s: SensorSample) -> Reading:
+        """The Reading of sample ``s``, every channel's dicts built."""
         q = dict(self._all_ok)
         for ch in s.missing:
             q[ch] = Quality.MISSING
         return Reading(dict(zip(CHANNELS, s.array.tolist(), strict=True)), dict(self._fresh), q)
 
+    def input_selector(self, channels: Sequence[str]) -> Callable[[Reading], Sequence | None]:
+        """For HalIO, every tick: a function giving a read()'s values of ``channels`` in that
+        order straight from its sample, or None where the general path must look (a Reading
+        whose dicts someone has read or changed, or one of these channels without a value)."""
+        idx = [CHANNELS.index(ch) for ch in channels]
+        take = itemgetter(*idx) if len(idx) > 1 else (lambda v: (v[idx[0]],))
+        names = frozenset(channels)
+
+        def select(r: Reading) -> Sequence | None:
+            if type(r) is not SampleReading or r.built:
+                return None
+            s = r.sample
+            if s.missing and not names.isdisjoint(s.missing):
+                return None
+            return take(s.array.tolist())
+
+        return select
+
     def write(self, commands: Mapping[str, float]) -> None:
-        cmd, get, isfinite = self._cmd, commands.get, math.isfinite
+        get = commands.get
+        self._apply([get(v, 0.0) for v in VALVES], [get(k, 0.0) for _, k in self._lh_keys])
+
+    def command_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
+        """``write`` for commands given as values in the order of ``names`` (valves and
+        ``lh_<actuator>``), for HalIO every tick: write(dict(zip(names, values))) without
+        building the dict."""
+        pos = {n: j for j, n in enumerate(names)}  # a name given twice: its last, as a dict
+        valves = [pos.get(v) for v in VALVES]
+        lh = [pos.get(k) for _, k in self._lh_keys]
+
+        def write(values: Sequence[float]) -> None:
+            self._apply(
+                [0.0 if j is None else values[j] for j in valves],
+                [0.0 if j is None else values[j] for j in lh],
+            )
+
+        return write
+
+    def _apply(self, valves: Sequence[float], lh: Sequence[float]) -> None:
+        """One tick of the plant with these valve commands (VALVES order) and load-holding
+        signals (the EHAs' order): each checked here, at the plant's boundary."""
+        cmd, isfinite = self._cmd, math.isfinite
         if self._disabled:
             cmd[:] = self._neutral
         else:
-            for i, v in enumerate(VALVES):
-                u = float(get(v, 0.0))
+            for i, v in enumerate(valves):
+                u = float(v)
                 cmd[i] = (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if isfinite(u) else 0.0
         emu = self.emu
         drives = emu.drives
         on = not self._disabled
-        for a, key in self._lh_keys:  # EHA drives: enable, and the load-holding signal
-            lh = float(get(key, 0.0))
+        for (a, _), v in zip(self._lh_keys, lh, strict=True):  # EHA drives: enable, holding
             # the drives' own call, not emu.drive_command: these names are the plant's EHAs
-            drives.command(emu.y, emu.U, a, on, on and lh >= 0.5)
+            drives.command(emu.y, emu.U, a, on, on and float(v) >= 0.5)
         self.sample, self.truth = emu.step(cmd)
         self._steps += 1
         for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
@@ -100,6 +143,39 @@ class SimHal:
 
     def close(self) -> None:
         pass
+
+
+class SampleReading(Reading):
+    """``SimHal.read()``'s Reading of one sensor sample: its dicts of every channel are built
+    when first used (HalIO takes the chain's inputs from the sample: ``input_selector``)."""
+
+    def __init__(self, hal: SimHal, sample: SensorSample) -> None:
+        self._hal = hal
+        self.sample = sample
+        self._full: Reading | None = None
+
+    @property
+    def built(self) -> bool:
+        """Whether the dicts were built (and so may have been changed)."""
+        return self._full is not None
+
+    def _dicts(self) -> Reading:
+        full = self._full
+        if full is None:
+            full = self._full = self._hal.reading_of(self.sample)
+        return full
+
+    @property
+    def values(self) -> dict[str, float]:  # type: ignore[override]
+        return self._dicts().values
+
+    @property
+    def age_s(self) -> dict[str, float]:  # type: ignore[override]
+        return self._dicts().age_s
+
+    @property
+    def quality(self) -> dict[str, Quality]:  # type: ignore[override]
+        return self._dicts().quality
 
 
 def plant_of(s: Section) -> Path:

@@ -32,10 +32,24 @@ class HalIO:
         self._last = [0.0] * len(inputs)
         self.on_fault: Callable[[str], None] | None = None
         self.reading = None
+        # an in-process HAL's shortcut (io_drivers.sim.SimHal): the chain's inputs straight
+        # from its Reading, whose dicts of every channel are then never built
+        make_selector = getattr(hal, "input_selector", None)
+        self._select = make_selector(self._channels) if make_selector is not None else None
+        # and its write of the chain's outputs as they come, in order (no dict each tick)
+        make_writer = getattr(hal, "command_writer", None)
+        self._direct_write = make_writer(self._valves) if make_writer is not None else None
 
     def read_inputs(self) -> list[float]:
         r = self.hal.read()
         self.reading = r
+        if self._select is not None and not self.hal.faults:
+            vals = self._select(r)
+            # a sum is finite only when every term is (a NaN or an infinity carries through,
+            # +inf and -inf give NaN): then every input is usable
+            if vals is not None and math.isfinite(sum(vals)):
+                self._last[:] = vals
+                return self._last
         values, quality = r.values, r.quality
         last = self._last
         problem = self._hal_problem()
@@ -78,7 +92,12 @@ class HalIO:
         return self._last
 
     def write_outputs(self, outputs: Sequence[float]) -> None:
-        self.hal.write(dict(zip(self._valves, outputs, strict=True)))
+        # a HAL whose write() was replaced on the instance (a wrapper, an injected fault)
+        # gets its write()
+        if self._direct_write is not None and "write" not in vars(self.hal):
+            self._direct_write(outputs)
+        else:
+            self.hal.write(dict(zip(self._valves, outputs, strict=True)))
 
     def safe_state(self) -> None:
         self.hal.safe_state()
