@@ -284,8 +284,8 @@ class CanDevices:
                     f"DriveStatus_{d.section}",
                     {
                         "StatusWord": word,
-                        "ActualVelocity": round(min(max(st["speed_rpm"], -7200.0), 7200.0)),
-                        "Torque": round(min(max(st["torque"], -300.0), 300.0), 2),
+                        "ActualVelocity": round(_clip(st["speed_rpm"], 7200.0)),
+                        "Torque": round(_clip(st["torque"], 300.0), 2),
                     },
                 )
             if ms % round(self.mm.cycle_s("DriveStatus2_Main") * 1000) == 0:
@@ -294,7 +294,7 @@ class CanDevices:
                 self._send(
                     f"DriveStatus2_{d.section}",
                     {
-                        "DcLinkVoltage": round(min(max(st["dc_link_v"], 0.0), 1000.0), 1),
+                        "DcLinkVoltage": round(min(max(_clip(st["dc_link_v"], 1e3), 0.0), 1e3), 1),
                         "FaultCode": st["fault"] or (DRIVE_TIMEOUT if d.timed_out else 0),
                         "LoadHolding": int(bits),
                     },
@@ -366,4 +366,5 @@ def _bar(p: float) -> float:
 
 
 def _clip(x: float, lim: float) -> float:
-    return round(min(max(x, -lim), lim), 4)
+    """``x`` within +-``lim``; NaN (a diverging plant) 0, never an exception in the tick."""
+    return round(min(max(x, -lim), lim), 4) if x == x else 0.0

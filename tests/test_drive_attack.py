@@ -558,3 +558,34 @@ def test_zenoh_seeded_fuzz_of_drive_reports_never_raises(zhal, seed):
         for st in hal.drive_state.values():
             assert st is None or 0 <= st.status_word <= 0xFFFF
     hal.reset()
+
+
+def test_the_emulated_drive_reports_a_diverged_plant_without_raising():
+    """Found: a drive status of NaN (a diverging plant) raised ValueError from round() in
+    the emulated drive's tick; it now reports 0."""
+    from plant_emulator.can_face import CanDevices
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator
+
+    emu = CraneEmulator(load_emulator("eha"))
+    name = f"nan{next(_names)}"
+    dev_bus = can.Bus(interface="virtual", channel=name)
+    raw = can.Bus(interface="virtual", channel=name)
+    t = [0]
+    dev = CanDevices(emu, dev_bus, clock=lambda: t[0], boot_delay_s=0.0)
+    nan = dict.fromkeys(("speed_rpm", "torque", "dc_link_v"), math.nan)
+    real = emu.drive_status
+    emu.drive_status = lambda a: {**real(a), **nan}
+    try:
+        for _ in range(4):
+            t[0] += TICK_NS
+            dev.tick()  # no exception
+        got = {}
+        while (m := raw.recv(timeout=0.0)) is not None:
+            n, sig = MM.decode(m)
+            got[n] = sig
+        assert got["DriveStatus_Main"]["ActualVelocity"] == 0
+        assert got["DriveStatus2_Main"]["DcLinkVoltage"] == 0
+    finally:
+        dev_bus.shutdown()
+        raw.shutdown()
