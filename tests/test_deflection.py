@@ -281,3 +281,94 @@ def test_row_f1_runs_the_lab_plants_own_compensator_there_and_meets_its_targets(
     text, passed = f1_row().judge(fig, "lab")
     assert passed, text
     assert fig["dynamic_own"] == 1.0
+
+
+# ---- the tip frequency scheduled on the payload (the knuckle's load torque) ---------------------
+def test_the_load_scheduled_fit_recovers_a_known_synthetic_mode_family(crane):
+    """A stiffness against a mass: w^2 = k(x_t) / (m_0(x_t) + m_p), tau_k = tau_0 + g r m_p;
+    damped free responses of that family, fitted by tip_mode and fit_load_curve, give back
+    the frequencies of payloads between and beyond the points (not only at 581 kg)."""
+    from control_blocks.deflection import LoadScheduledTipFrequency
+    from runtime.experiments.deflection import fit_load_curve
+
+    def family(x_t: float, m_p: float) -> tuple[float, float]:
+        k = 4.0e5 / x_t**1.5
+        w = math.sqrt(k / (800.0 + 120.0 * x_t + m_p))
+        tau = 9.0e3 + 2.0e3 * x_t + 9.81 * (2.5 + 1.0 * x_t) * m_p
+        return w, tau
+
+    ts = 0.01
+    t = np.arange(400) * ts
+    rng = np.random.default_rng(3)
+    pts = []
+    for m_p in (150.0, 250.0, 400.0, 581.0):
+        for x_t in (1.5, 2.5, 3.5, 4.5):
+            w, tau = family(x_t, m_p)
+            z = 0.01 * np.exp(-0.05 * w * t) * np.cos(w * t) + 1e-4 * rng.standard_normal(400)
+            wd = tip_mode(z, ts)["omega_d"]
+            assert wd == pytest.approx(w * math.sqrt(1 - 0.05**2), rel=0.01)
+            pts.append((x_t, tau, w))
+    x, tau, w = (np.array(c) for c in zip(*pts, strict=True))
+    res = fit_load_curve(x, tau, w)
+    assert res["rms_residual"] < 0.05
+    f = res["fit"]
+    block = LoadScheduledTipFrequency(
+        crane.geometry,
+        *(f[k] for k in ("a2", "a1", "a0", "b1", "b0")),
+        f["x_min"],
+        f["x_max"],
+        f["tau_min"],
+        f["tau_max"],
+        area_a=0.017671,
+    )
+    for x_t, m_p in ((2.0, 300.0), (4.0, 200.0), (3.0, 500.0)):
+        w_true, tau_true = family(x_t, m_p)
+        assert block._inv_w2(x_t, tau_true) ** -0.5 == pytest.approx(w_true, rel=0.02)
+    # the x_t-only quadratic at 581 kg is > 10 % off at 150 kg: the scheduling is needed
+    heavy = np.polyfit(x[-4:], w[-4:], 2)
+    assert abs(np.polyval(heavy, 2.5) / family(2.5, 150.0)[0] - 1) > 0.1
+
+
+def test_the_curve_files_hold_both_curves_and_an_old_one_is_refused_by_name(tmp_path):
+    """tip_frequency reads the x_t quadratic of any curve file (old ones too);
+    tip_frequency_load the load coefficients, an old file without them refused by key."""
+    import shutil
+
+    import yaml
+
+    from config import ConfigError
+
+    for plant in ("", "_lab"):
+        doc = yaml.safe_load((CONFIG_DIR / f"deflection/tip_frequency{plant}.yaml").read_text())
+        assert doc["payloads_kg"] == [581.0, 400.0, 250.0, 150.0]
+        assert doc["load_rms_residual"] < 0.5 * doc["rms_residual"]
+    src = (CONFIG_DIR / "controllers/deflection_static_dynamic.yaml").read_text()
+    load = src.replace(
+        "{name: tip_w, type: tip_frequency, params: {curve: deflection/tip_frequency.yaml}, "
+        "connect: {x_t: x_telescope}}",
+        "{name: tip_w, type: tip_frequency_load, params: {curve: CURVE}, connect: {x_t: "
+        "x_telescope, x_knuckle: x_knuckle, p_load_knuckle: pl_knuckle_lp.y}}",
+    )
+    assert load != src
+    shutil.copy(CONFIG_DIR / "deflection/tip_frequency.yaml", tmp_path / "new.yaml")
+    (tmp_path / "c.yaml").write_text(load.replace("CURVE", str(tmp_path / "new.yaml")))
+    wf = Chain(load_controller(tmp_path / "c.yaml"), profile=False).block("tip_w")
+    assert 5.0 < wf.step(3.0, 1.85, 100e5)[0] < 15.0
+    old = doc = yaml.safe_load((CONFIG_DIR / "deflection/tip_frequency.yaml").read_text())
+    old["fit"] = {k: old["fit"][k] for k in ("c2", "c1", "c0", "x_min", "x_max")}
+    (tmp_path / "old.yaml").write_text(yaml.safe_dump(old))
+    (tmp_path / "c.yaml").write_text(load.replace("CURVE", str(tmp_path / "old.yaml")))
+    with pytest.raises(ConfigError, match="a2"):
+        load_controller(tmp_path / "c.yaml")
+
+
+def test_the_dynamic_compensator_doubles_the_decay_at_400_kg_on_the_nominal_plant():
+    """Robustness at a payload other than F1's: 400 kg on the F1 path, the kick scaled
+    with the payload; measured 2.6x (the chain's x_t-only curve at 581 kg)."""
+    from runtime.experiments.deflection import f1_run, kick_decay
+
+    rate = {
+        k: kick_decay(f1_run(c, 400.0))["envelope"]
+        for k, c in (("static", "deflection_static"), ("dynamic", "deflection_static_dynamic"))
+    }
+    assert rate["dynamic"] >= 2.0 * rate["static"], rate

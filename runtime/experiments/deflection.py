@@ -323,46 +323,95 @@ ID_EXTENSIONS = (1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)
 KICK_NS = 150.0  # N s downwards on the 581 kg payload ("rapidly lifted", Paper F sec. 4.1)
 
 
-def identify(plant: str | Path = "nominal", seed: int = 1) -> dict:
-    """Payload impulses at each extension of ID_EXTENSIONS and pose of ID_POSES with 581 kg;
-    the tip's z (true, plus tracker noise) for 4 s after each fitted for its flex mode; the
-    quadratic in x_t through every measured frequency (least squares)."""
+# kg: over the network's range (a kick needs a mass); the heaviest first, so the 581 kg
+# points (and their tracker noise) are those of the x_t-only identification
+ID_PAYLOADS = (MAX_PAYLOAD, 400.0, 250.0, 150.0)
+
+
+def fit_load_curve(xt: np.ndarray, tau: np.ndarray, w: np.ndarray) -> dict:
+    """1/w^2 = a2 x_t^2 + a1 x_t + a0 + (b1 x_t + b0) tau_k / 1e4 by least squares on the
+    measured (x_t, tau_k [N m], omega [rad/s]): the LoadScheduledTipFrequency curve."""
+    t = np.asarray(tau, dtype=float) * 1e-4
+    x = np.asarray(xt, dtype=float)
+    basis = np.column_stack([x**2, x, np.ones_like(x), x * t, t])
+    coef = np.linalg.lstsq(basis, 1.0 / np.asarray(w, dtype=float) ** 2, rcond=None)[0]
+    fit = dict(zip(("a2", "a1", "a0", "b1", "b0"), (float(c) for c in coef), strict=True))
+    pred = 1.0 / np.sqrt(basis @ coef)
+    fit.update(
+        x_min=float(x.min()),
+        x_max=float(x.max()),
+        tau_min=float(np.min(tau)),
+        tau_max=float(np.max(tau)),
+    )
+    return {"fit": fit, "rms_residual": float(np.sqrt(np.mean((pred - w) ** 2)))}
+
+
+def identify(
+    plant: str | Path = "nominal", seed: int = 1, payloads: Sequence[float] = ID_PAYLOADS
+) -> dict:
+    """Payload impulses (KICK_NS scaled with the payload) at each extension of ID_EXTENSIONS
+    and pose of ID_POSES with each of ``payloads``; the knuckle's load torque tau_k from its
+    sensed pressures at rest before the kick (as the chain computes it); the tip's z (true,
+    plus tracker noise) for 4 s after each fitted for its flex mode. Fits the quadratic in
+    x_t through the 581 kg points (Paper F Eq. 54: c2, c1, c0, the tip_frequency block's)
+    and the load-scheduled curve through all (fit_load_curve: a2 .. b0, the
+    tip_frequency_load block's)."""
     from plant_emulator.model import CraneEmulator
     from plant_emulator.params import load_emulator, resolve_plant
 
     params = load_emulator(resolve_plant(plant))
+    crane = params.crane
     emu = CraneEmulator(params)
     rng = np.random.default_rng(seed)
     points = []
-    for x_t in ID_EXTENSIONS:
-        for x_m, x_k in ID_POSES:
-            pose = {"slew": 0.0, "main": x_m, "knuckle": x_k, "telescope": x_t}
-            try:
-                emu.reset(pose=pose, payload_mass=MAX_PAYLOAD, wire_length=1.0)
-            except ValueError:
-                continue
-            for _ in range(20):
-                emu.step([0.0] * 5)
-            emu.payload_impulse([0.0, 0.0, -KICK_NS])
-            z = np.array([emu.step([0.0] * 5)[1].tip[2] for _ in range(400)])
-            z = z + TRACKER_NOISE_M * rng.standard_normal(len(z))
-            mode = tip_mode(z[5:], TS)
-            points.append({"x_t": x_t, "main": x_m, "knuckle": x_k, **mode})
-    xt = np.array([p["x_t"] for p in points])
-    w = np.array([p["omega_d"] for p in points])
+    for mass in payloads:
+        for x_t in ID_EXTENSIONS:
+            for x_m, x_k in ID_POSES:
+                pose = {"slew": 0.0, "main": x_m, "knuckle": x_k, "telescope": x_t}
+                try:
+                    emu.reset(pose=pose, payload_mass=mass, wire_length=1.0)
+                except ValueError:
+                    continue
+                acc = np.zeros(5)
+                for _ in range(20):
+                    v = emu.step([0.0] * 5)[0].values
+                    acc += [v[f"{a}_stroke"] for a in CYLINDERS] + [
+                        v["p_knuckle_a"],
+                        v["p_knuckle_b"],
+                    ]
+                tau = _features(crane, *(acc / 20))[2]
+                emu.payload_impulse([0.0, 0.0, -KICK_NS * mass / MAX_PAYLOAD])
+                z = np.array([emu.step([0.0] * 5)[1].tip[2] for _ in range(400)])
+                z = z + TRACKER_NOISE_M * rng.standard_normal(len(z))
+                mode = tip_mode(z[5:], TS)
+                points.append(
+                    {"payload_kg": float(mass), "x_t": x_t, "main": x_m, "knuckle": x_k}
+                    | {"tau_k": float(tau), **mode}
+                )
+    heavy = [p for p in points if p["payload_kg"] == max(payloads)]
+    xt = np.array([p["x_t"] for p in heavy])
+    w = np.array([p["omega_d"] for p in heavy])
     c2, c1, c0 = np.polyfit(xt, w, 2)
     fit = (c2 * xt + c1) * xt + c0
+    load = fit_load_curve(
+        np.array([p["x_t"] for p in points]),
+        np.array([p["tau_k"] for p in points]),
+        np.array([p["omega_d"] for p in points]),
+    )
     return {
         "plant": str(params.plant),
-        "payload_kg": MAX_PAYLOAD,
+        "payload_kg": float(max(payloads)),
+        "payloads_kg": [float(m) for m in payloads],
         "fit": {
             "c2": float(c2),
             "c1": float(c1),
             "c0": float(c0),
             "x_min": float(min(ID_EXTENSIONS)),
             "x_max": float(max(ID_EXTENSIONS)),
+            **{k: v for k, v in load["fit"].items() if k not in ("x_min", "x_max")},
         },
         "rms_residual": float(np.sqrt(np.mean((w - fit) ** 2))),
+        "load_rms_residual": load["rms_residual"],
         "seed_curve": dict(zip(("c2", "c1", "c0"), SEED_CURVE, strict=True)),
         "points": points,
     }
@@ -432,6 +481,9 @@ def write_curve(result: dict, path: Path) -> None:
         "# crane: 0.11 x_t^2 - 1.716 x_t + 11.63. valve: the main valve's small openings\n"
         "# (identify_valve), from which a plant's own dynamic-compensator gain and threshold\n"
         "# follow (config/controllers/deflection_static_dynamic_lab.yaml says how).\n"
+        "# fit: a2 .. b0, tau_min/max: the load-scheduled curve over payloads_kg, 1/w^2 =\n"
+        "# a2 x_t^2 + a1 x_t + a0 + (b1 x_t + b0) tau_k / 1e4 (tau_k the knuckle's load torque,\n"
+        "# N m), loaded by the tip_frequency_load block (control_blocks/deflection.py).\n"
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(header + yaml.safe_dump(result, sort_keys=False, width=100))
@@ -503,11 +555,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             print(json.dumps(result, indent=2))
         else:
-            print(f"tip eigenfrequency with {MAX_PAYLOAD:g} kg on {result['plant']}:")
-            print(f"{'x_t m':>6} {'main':>5} {'knuckle':>7} {'w_d rad/s':>10} {'zeta':>6}")
+            print(f"tip eigenfrequency on {result['plant']}:")
+            print(
+                f"{'kg':>5} {'x_t m':>6} {'main':>5} {'knuckle':>7} {'tau_k N m':>9} "
+                f"{'w_d rad/s':>10} {'zeta':>6}"
+            )
             for p in result["points"]:
                 print(
-                    f"{p['x_t']:>6.2f} {p['main']:>5.2f} {p['knuckle']:>7.2f} "
+                    f"{p['payload_kg']:>5.0f} {p['x_t']:>6.2f} {p['main']:>5.2f} "
+                    f"{p['knuckle']:>7.2f} {p['tau_k']:>9.0f} "
                     f"{p['omega_d']:>10.3f} {p['zeta']:>6.3f}"
                 )
             seed_fit = dict(zip(("c2", "c1", "c0"), SEED_CURVE, strict=True))
@@ -515,6 +571,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"ours:      w(x_t) = {curve_text(result['fit'])} rad/s "
                 f"(rms residual {result['rms_residual']:.3f} rad/s)\n"
                 f"the seed's: w(x_t) = {curve_text(seed_fit)} rad/s (Paper F Eq. 54)"
+            )
+            f = result["fit"]
+            print(
+                f"over {', '.join(f'{m:g}' for m in result['payloads_kg'])} kg: 1/w^2 = "
+                f"{f['a2']:.4g} x_t^2 {f['a1']:+.4g} x_t {f['a0']:+.4g} + ({f['b1']:.4g} x_t "
+                f"{f['b0']:+.4g}) tau_k/1e4 s^2, tau_k {f['tau_min']:.0f}..{f['tau_max']:.0f} N m "
+                f"(rms residual {result['load_rms_residual']:.3f} rad/s over "
+                f"{len(result['points'])} kicks)"
             )
             v = result["valve"]
             print(
@@ -557,16 +621,24 @@ def f1_controllers(plant=None) -> dict[str, str]:
 
 
 def _kicked_hal(emu, kick_tick: int | None, impulse: Sequence[float]):
-    """The sim HAL with a payload impulse applied after ``kick_tick`` ticks (None: never)."""
+    """The sim HAL with a payload impulse applied after ``kick_tick`` plant steps (None:
+    never). Counted on the emulator's own step, so whichever HAL call runs the tick (write,
+    or a HAL's faster per-tick writer) the kick lands on the same tick."""
     from io_drivers.sim import SimHal
 
-    class KickedSimHal(SimHal):
-        def write(self, commands) -> None:
-            super().write(commands)
-            if self._steps == kick_tick:
-                self.emu.payload_impulse(impulse)
+    if kick_tick is not None:
+        step = emu.step
+        count = [0]
 
-    return KickedSimHal(emu)
+        def kicked_step(cmd):
+            out = step(cmd)
+            count[0] += 1
+            if count[0] == kick_tick:
+                emu.payload_impulse(impulse)
+            return out
+
+        emu.step = kicked_step
+    return SimHal(emu)
 
 
 def f1_run(
@@ -612,7 +684,16 @@ def f1_run(
     wanted = [f"path.x_ref_{a}" for a in axes] + [f"x_{a}" for a in axes]
     wanted += [
         s
-        for s in ("defl.dx_main", "defl.dx_knuckle", "defl.flag", "bp_main.y", "u_comp_db.u")
+        for s in (
+            "defl.dx_main",
+            "defl.dx_knuckle",
+            "defl.flag",
+            "bp_main.y",
+            "u_comp_db.u",
+            "pl_main.p_load",
+            "tip_w.wf",
+            "pff_main.u",
+        )
         if s in index
     ]
     res = simulate_path(
