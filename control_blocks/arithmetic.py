@@ -22,12 +22,26 @@ class WeightedSum(Block):
             raise ParameterError("parameter 'weights' must have at least one entry")
         self.weights = tuple(check_range(f"weights[{i}]", w) for i, w in enumerate(weights))
         self.inputs = tuple(f"x{i}" for i in range(len(self.weights)))
+        # the chains' sums of two and three terms unrolled (no loop every tick): the same
+        # additions in the same order, so the same result to the bit
+        if len(self.weights) == 2:
+            self.step = self._step2  # type: ignore[method-assign]
+        elif len(self.weights) == 3:
+            self.step = self._step3  # type: ignore[method-assign]
 
     def step(self, *xs: float) -> float:
         y = 0.0
         for w, x in zip(self.weights, xs, strict=True):
             y += w * x
         return y
+
+    def _step2(self, x0: float, x1: float) -> float:
+        w0, w1 = self.weights
+        return 0.0 + w0 * x0 + w1 * x1
+
+    def _step3(self, x0: float, x1: float, x2: float) -> float:
+        w0, w1, w2 = self.weights
+        return 0.0 + w0 * x0 + w1 * x1 + w2 * x2
 
 
 class Saturation(Block):

@@ -84,10 +84,16 @@ class Linkage:
     x_max: float
     poly: tuple[float, ...]  # Table 2.5 coefficients p9 .. p0 of x(theta)
 
+    @cached_property  # a constant of the linkage: computed once, not in every call
+    def _ta(self) -> float:
+        """Eq. 2.47 / 2.54."""
+        a, b, c = self.a, self.b, self.c
+        return math.acos((a * a + c * c - b * b) / (2 * a * c))
+
     def theta(self, x: float) -> float:
         """Joint angle from cylinder length: Eq. 2.47-2.53 (main) / 2.54-2.60 (knuckle)."""
         a, b, c, d, f, g = self.a, self.b, self.c, self.d, self.f, self.g
-        ta = math.acos((a * a + c * c - b * b) / (2 * a * c))  # 2.47 / 2.54
+        ta = self._ta  # 2.47 / 2.54
         tb = math.acos((a * a + d * d - x * x) / (2 * a * d))  # 2.48 / 2.55
         tc = ta - tb  # 2.49 / 2.56
         le = math.sqrt(c * c + d * d - 2 * c * d * math.cos(tc))  # 2.50 / 2.57
@@ -98,7 +104,7 @@ class Linkage:
     def dtheta_dx(self, x: float) -> float:
         """d theta / d x by the chain rule through Eq. 2.47-2.60 (the seed's Eq. 2.62-2.68)."""
         a, b, c, d, f, g = self.a, self.b, self.c, self.d, self.f, self.g
-        ta = math.acos((a * a + c * c - b * b) / (2 * a * c))
+        ta = self._ta
         zb = (a * a + d * d - x * x) / (2 * a * d)
         tb = math.acos(zb)
         dtb = x / (a * d * math.sqrt(1 - zb * zb))  # 2.63
