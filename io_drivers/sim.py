@@ -77,15 +77,22 @@ class SimHal:
         get = commands.get
         self._apply([get(v, 0.0) for v in VALVES], [get(k, 0.0) for _, k in self._lh_keys])
 
-    def command_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
+    def command_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None] | None:
         """``write`` for commands given as values in the order of ``names`` (valves and
         ``lh_<actuator>``), for HalIO every tick: write(dict(zip(names, values))) without
-        building the dict."""
+        building the dict. None for a subclass with a write() of its own, and a write()
+        replaced on the instance (a wrapper, an injected fault) is called: each then sees
+        every command."""
+        if type(self).write is not SimHal.write:
+            return None
         pos = {n: j for j, n in enumerate(names)}  # a name given twice: its last, as a dict
         valves = [pos.get(v) for v in VALVES]
         lh = [pos.get(k) for _, k in self._lh_keys]
 
         def write(values: Sequence[float]) -> None:
+            if "write" in self.__dict__:
+                self.write(dict(zip(names, values, strict=True)))
+                return
             self._apply(
                 [0.0 if j is None else values[j] for j in valves],
                 [0.0 if j is None else values[j] for j in lh],
@@ -100,16 +107,17 @@ class SimHal:
         if self._disabled:
             cmd[:] = self._neutral
         else:
-            for i, v in enumerate(valves):
-                u = float(v)
-                cmd[i] = (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if isfinite(u) else 0.0
+            cmd[:] = [
+                (-1.0 if u < -1.0 else 1.0 if u > 1.0 else u) if isfinite(u) else 0.0
+                for u in map(float, valves)
+            ]
         emu = self.emu
         drives = emu.drives
         on = not self._disabled
         for (a, _), v in zip(self._lh_keys, lh, strict=True):  # EHA drives: enable, holding
             # the drives' own call, not emu.drive_command: these names are the plant's EHAs
             drives.command(emu.y, emu.U, a, on, on and float(v) >= 0.5)
-        self.sample, self.truth = emu.step(cmd)
+        self.sample, self.truth = emu.step_checked(cmd)  # checked above
         self._steps += 1
         for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
             self.faults.add(f"drive {a}: {eha_fault_text(code)}")

@@ -543,19 +543,31 @@ class CraneEmulator:
     # ---- the tick ----
     def step(self, commands: Sequence[float]) -> tuple[SensorSample, GroundTruth]:
         """Hold ``commands`` (slew, main, knuckle, telescope[, winch]; -1..1) for one tick."""
-        U = self.U
-        if self.drives.names:
-            self.drives.before_tick(self.y, U, commands)
         # NaN is neutral, never a number (v != v); the rest clamped to -1..1
         cmd = [
             (-1.0 if v < -1.0 else 1.0 if v > 1.0 else v) if v == v else 0.0
             for v in map(float, commands)
         ]
+        return self._step(commands, cmd)
+
+    def step_checked(self, commands: list[float]) -> tuple[SensorSample, GroundTruth]:
+        """``step`` for commands already checked (the sim HAL's): floats in -1..1."""
+        return self._step(commands, commands)
+
+    def _step(self, raw: Sequence[float], cmd: list[float]) -> tuple[SensorSample, GroundTruth]:
+        U = self.U
+        if self.drives.names:  # a drive checks its set-point as it arrives
+            self.drives.before_tick(self.y, U, raw)
         n = len(cmd)
-        U[L.U_VALVE : L.U_VALVE + n] = cmd
-        if self._delayed:  # the valve electronics' dead time: the commands of n ticks ago
-            self._delayed.append(cmd[:4] if n >= 4 else U[L.U_VALVE : L.U_VALVE + 4].tolist())
-            U[L.U_VALVE : L.U_VALVE + 4] = self._delayed.popleft()
+        delayed = self._delayed
+        if delayed and n >= 4:  # the valve electronics' dead time: the commands of n ticks ago
+            delayed.append(cmd[:4])
+            U[L.U_VALVE : L.U_VALVE + n] = delayed.popleft() + cmd[4:]
+        else:
+            U[L.U_VALVE : L.U_VALVE + n] = cmd
+            if delayed:
+                delayed.append(U[L.U_VALVE : L.U_VALVE + 4].tolist())
+                U[L.U_VALVE : L.U_VALVE + 4] = delayed.popleft()
         if self._gust_ticks > 0:
             U[L.U_FORCE : L.U_FORCE + 3] = self._gust
             self._gust_ticks -= 1

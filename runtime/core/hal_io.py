@@ -92,9 +92,7 @@ class HalIO:
         return self._last
 
     def write_outputs(self, outputs: Sequence[float]) -> None:
-        # a HAL whose write() was replaced on the instance (a wrapper, an injected fault)
-        # gets its write()
-        if self._direct_write is not None and "write" not in vars(self.hal):
+        if self._direct_write is not None:
             self._direct_write(outputs)
         else:
             self.hal.write(dict(zip(self._valves, outputs, strict=True)))
