@@ -47,15 +47,28 @@ print(time.perf_counter() - t0, t_numba, t_emu)
 """
 
 
-def startup(repeats: int) -> tuple[float, float, float, float]:
+def startup(repeats: int, bytecode: bool) -> tuple[float, float, float, float]:
     """Medians: (wall time of the whole process, in-process time to ready, of it importing
-    numba, of it building the emulator: numba's first load of its cached kernels)."""
+    numba, of it building the emulator: numba's first load of its cached kernels).
+
+    ``bytecode``: with the sources' bytecode cached, as after a first run (in a folder of
+    its own, so the checkout is left as it is); else every process compiles them, as where
+    PYTHONDONTWRITEBYTECODE is set (this development VM)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    with tempfile.TemporaryDirectory() as cache:
+        if bytecode:
+            cmd = [sys.executable, "-X", f"pycache_prefix={cache}", "-c", STARTUP]
+        else:
+            cmd = [sys.executable, "-B", "-c", STARTUP]
+        subprocess.run(cmd, capture_output=True, check=True, cwd=ROOT, env=env)  # warm-up
+        return _startup_runs(cmd, env, repeats)
+
+
+def _startup_runs(cmd: list[str], env: dict, repeats: int) -> tuple[float, float, float, float]:
     walls, inner, numba, emu = [], [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        out = subprocess.run(
-            [sys.executable, "-c", STARTUP], capture_output=True, text=True, check=True, cwd=ROOT
-        )
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT, env=env)
         walls.append(time.perf_counter() - t)
         ready, t_numba, t_emu = (float(v) for v in out.stdout.split()[-3:])
         inner.append(ready)
@@ -161,12 +174,18 @@ def main() -> None:
     args = ap.parse_args()
     py = platform.python_version()
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {py}")
-    wall, ready, t_numba, t_emu = startup(args.repeats)
+    wall, ready, t_numba, t_emu = startup(args.repeats, bytecode=True)
     print(
         f"start-up (interpreter, imports, configs, emulator built, first sample): median "
         f"{wall:.2f} s per process, {ready:.2f} s of it after the interpreter (goal <= 0.5 s): "
         f"importing numba and numpy {t_numba:.2f} s, building the emulator (numba loading "
         f"its cached kernels) {t_emu:.2f} s"
+    )
+    wall_b, ready_b, _, _ = startup(args.repeats, bytecode=False)
+    print(
+        f"  the same without a bytecode cache (PYTHONDONTWRITEBYTECODE, python -B: every "
+        f"process compiles the sources): {wall_b:.2f} s per process, {ready_b:.2f} s after "
+        f"the interpreter"
     )
     b = batch_path(args.repeats)
     print(
