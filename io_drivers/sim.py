@@ -117,7 +117,7 @@ class SimHal:
         for (a, _), v in zip(self._lh_keys, lh, strict=True):  # EHA drives: enable, holding
             # the drives' own call, not emu.drive_command: these names are the plant's EHAs
             drives.command(emu.y, emu.U, a, on, on and float(v) >= 0.5)
-        self.sample, self.truth = emu.step_checked(cmd)  # checked above
+        self.sample, self.truth = emu.step(cmd)
         self._steps += 1
         for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
             self.faults.add(f"drive {a}: {eha_fault_text(code)}")

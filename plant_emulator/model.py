@@ -543,21 +543,14 @@ class CraneEmulator:
     # ---- the tick ----
     def step(self, commands: Sequence[float]) -> tuple[SensorSample, GroundTruth]:
         """Hold ``commands`` (slew, main, knuckle, telescope[, winch]; -1..1) for one tick."""
+        U = self.U
+        if self.drives.names:  # a drive checks its set-point as it arrives
+            self.drives.before_tick(self.y, U, commands)
         # NaN is neutral, never a number (v != v); the rest clamped to -1..1
         cmd = [
             (-1.0 if v < -1.0 else 1.0 if v > 1.0 else v) if v == v else 0.0
             for v in map(float, commands)
         ]
-        return self._step(commands, cmd)
-
-    def step_checked(self, commands: list[float]) -> tuple[SensorSample, GroundTruth]:
-        """``step`` for commands already checked (the sim HAL's): floats in -1..1."""
-        return self._step(commands, commands)
-
-    def _step(self, raw: Sequence[float], cmd: list[float]) -> tuple[SensorSample, GroundTruth]:
-        U = self.U
-        if self.drives.names:  # a drive checks its set-point as it arrives
-            self.drives.before_tick(self.y, U, raw)
         n = len(cmd)
         delayed = self._delayed
         if delayed and n >= 4:  # the valve electronics' dead time: the commands of n ticks ago
