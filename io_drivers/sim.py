@@ -80,9 +80,9 @@ class SimHal:
     def command_writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None] | None:
         """``write`` for commands given as values in the order of ``names`` (valves and
         ``lh_<actuator>``), for HalIO every tick: write(dict(zip(names, values))) without
-        building the dict. None for a subclass with a write() of its own, and a write()
-        replaced on the instance (a wrapper, an injected fault) is called: each then sees
-        every command."""
+        building the dict. A subclass with a write() of its own gets None, and a write()
+        replaced on the instance (a wrapper, an injected fault) is called: either way that
+        write() sees every command."""
         if type(self).write is not SimHal.write:
             return None
         pos = {n: j for j, n in enumerate(names)}  # a name given twice: its last, as a dict

@@ -20,8 +20,6 @@ _IMU = (CHANNELS.index("imu_alpha"), CHANNELS.index("imu_beta"))
 _INDEX = {ch: i for i, ch in enumerate(CHANNELS)}
 _NONE: frozenset[str] = frozenset()
 _PER_TICK = len(CHANNELS) + 2  # normals a sample takes: one per channel, two for the drift
-
-
 _NOISE_TICKS = 128  # ticks of noise drawn at once: one generator call, not one per tick
 
 
