@@ -82,8 +82,8 @@ class AntiSwingVelocity(Block):
         wire_length: float,
     ) -> list[float]:
         g = self.geometry
-        th_m = g.main.theta(x_main)
-        th_k = g.knuckle.theta(x_knuckle)
+        th_m, slope_m = g.main.theta_and_slope(x_main)
+        th_k, slope_k = g.knuckle.theta_and_slope(x_knuckle)
         det = abs(g.planar_determinant(th_k, self.x_t))
         ka = self.gain(wire_length) * min(1.0, det / self.det_full)
         vr = ka * alpha  # Eq. 3.23, slew frame: radial
@@ -93,8 +93,8 @@ class AntiSwingVelocity(Block):
             x_slew, th_m, th_k, cs * vr - ss * vt, ss * vr + cs * vt, 0.0, self.x_t
         )  # 3.24
         vs = 0.0 if self.planar else rs
-        vm = g.main.theta_dagger(x_main) * rm  # Eq. 3.25
-        vk = g.knuckle.theta_dagger(x_knuckle) * rk  # Eq. 3.26
+        vm = 1.0 / slope_m * rm  # Eq. 3.25 (theta_dagger = 1 / slope)
+        vk = 1.0 / slope_k * rk  # Eq. 3.26
         # one scale for all three, so the tip still moves towards the payload when limited
         scale = 1.0
         for v, lim in ((vs, self.max_slew_rate), (vm, self.max_rate), (vk, self.max_rate)):

@@ -103,6 +103,11 @@ class Linkage:
 
     def dtheta_dx(self, x: float) -> float:
         """d theta / d x by the chain rule through Eq. 2.47-2.60 (the seed's Eq. 2.62-2.68)."""
+        return self.theta_and_slope(x)[1]
+
+    def theta_and_slope(self, x: float) -> tuple[float, float]:
+        """(theta(x), dtheta_dx(x)) from one pass through the linkage (what the loop's blocks
+        and the inverse need together); the same operations as ``theta``, so the same bits."""
         a, b, c, d, f, g = self.a, self.b, self.c, self.d, self.f, self.g
         ta = self._ta
         zb = (a * a + d * d - x * x) / (2 * a * d)
@@ -118,7 +123,7 @@ class Linkage:
         ze = (b * b + le * le - x * x) / (2 * b * le)
         dze = (le * le - b * b + x * x) / (2 * b * le * le) * dle - x / (b * le)
         dte = -dze / math.sqrt(1 - ze * ze)  # 2.67
-        return dtd + dte  # 2.68
+        return math.acos(zd) + math.acos(ze) - self.offset, dtd + dte  # 2.53 / 2.60, 2.68
 
     def x_exact(self, theta: float, guess: float | None = None) -> float:
         """Exact inverse actuator kinematics: solve theta(x) = theta on the stroke.
@@ -141,12 +146,13 @@ class Linkage:
         else:
             x = a + (b - a) * (theta - lo) / (hi - lo) if hi > lo else a
         for _ in range(100):
-            r = self.theta(x) - theta
+            th, slope = self.theta_and_slope(x)
+            r = th - theta
             if r > 0.0:
                 b = x
             else:
                 a = x
-            step = r / self.dtheta_dx(x)
+            step = r / slope
             x_new = x - step
             if abs(step) <= 1e-13:  # converged (a last step of rounding may touch the bracket)
                 return min(max(x_new, self.x_min), self.x_max)
