@@ -244,6 +244,7 @@ class StaticDeflectionCompensation(Block):
 
 # the load-scheduled curve's coefficients (config/deflection/tip_frequency*.yaml, fit:)
 LOAD_CURVE_KEYS = ("a2", "a1", "a0", "b1", "b0", "x_min", "x_max", "tau_min", "tau_max")
+LEAD_MAX = math.pi / 3  # rad: the band-pass's most lead (wf = 3.73 w_tip, gain 0.5)
 
 
 class LoadScheduledTipFrequency(Block):
@@ -263,15 +264,30 @@ class LoadScheduledTipFrequency(Block):
 
     x_t and tau_k are clamped to the range the curve was fitted on, and ``clamped`` is 1
     in a tick where either was (or an input was not finite: then the range's middle).
+
+    Outputs: ``wf`` the band-pass centre (Eq. 58), ``w_tip`` the curve's frequency, ``tau_k``
+    the (clamped) torque it was evaluated at, for the gain schedule (LoadScheduledGain).
+    ``lead_s`` (beyond the seed, 0 by default: wf = w_tip as Eq. 58) centres the band-pass
+    above the mode so that it leads there by the phase a dead time ``lead_s`` lags at the
+    mode: the critically damped band-pass (Eq. 55) has the phase 90 deg - 2 atan(w / wf) at
+    w, so
+        wf = w_tip tan(pi/4 + phi/2),   phi = min(w_tip lead_s, pi/3)
+    (its gain there is cos phi). What it makes up for is the valve and cylinder's lag
+    between the compensator's command and the cylinder's yielding (the dead time and ramp
+    of the valve, its play): measured on the plants (``crane deflection`` F1 path, 581 kg,
+    wf held fixed), the decay is best with the centre 1.1-1.2 x the mode on the nominal
+    plant and 1.5-1.7 x on the lab plant; with the centre on the mode the lab plant gets
+    1.8x instead of 2.7x.
     Stateless.
     """
 
     inputs = ("x_t", "x_knuckle", "p_load_knuckle")
-    outputs = ("wf", "clamped")
+    outputs = ("wf", "clamped", "w_tip", "tau_k")
     parameters = (
         Param("curve", kind="text"),
         *(Param(k) for k in LOAD_CURVE_KEYS),
         positive("area_a"),
+        Param("lead_s", 0.0, 0.2),
     )
 
     def __init__(
@@ -288,9 +304,11 @@ class LoadScheduledTipFrequency(Block):
         tau_max: float,
         area_a: float,
         curve: str = "",
+        lead_s: float = 0.0,
     ) -> None:
         self.geometry = geometry
         self.curve = curve
+        self.lead_s = self.check("lead_s", lead_s)
         self.a = (self.check("a2", a2), self.check("a1", a1), self.check("a0", a0))
         self.b = (self.check("b1", b1), self.check("b0", b0))
         self.x_min, self.x_max = self.check("x_min", x_min), self.check("x_max", x_max)
@@ -313,7 +331,7 @@ class LoadScheduledTipFrequency(Block):
                         f"tip frequency: the curve gives 1/w_f^2 = {inv:.4g} s^2 at x_t = "
                         f"{x:.4g} m, tau_k = {tau:.4g} N m; it must be > 0 over the fitted range"
                     )
-        self._out = [0.0, 0.0]
+        self._out = [0.0, 0.0, 0.0, 0.0]
 
     def _inv_w2(self, x_t: float, tau: float) -> float:
         a2, a1, a0 = self.a
@@ -341,6 +359,79 @@ class LoadScheduledTipFrequency(Block):
             tau, clamped = self.tau_min, 1.0
         elif tau > self.tau_max:
             tau, clamped = self.tau_max, 1.0
-        out[0] = 1.0 / math.sqrt(self._inv_w2(x_t, tau))
+        w = 1.0 / math.sqrt(self._inv_w2(x_t, tau))
+        out[0] = w * math.tan(0.25 * math.pi + 0.5 * min(w * self.lead_s, LEAD_MAX))
         out[1] = clamped
+        out[2] = w
+        out[3] = tau
+        return out
+
+
+class LoadScheduledGain(Block):
+    """The dynamic compensator's gain scheduled on the payload: u_comp = kpL(tau_k) y_BP
+    with y_BP the band-pass's load pressure (Paper F Eq. 57: u_comp = kpL p_L G_BP(s)),
+    beyond the seed, which set one kpL at one payload (Table 7, 581 kg):
+
+        kpL(tau_k) = kpL_ref (tau_ref / tau_k)^exponent,  the ratio clamped to
+                     ratio_min .. ratio_max
+
+    tau_k the knuckle's load torque (LoadScheduledTipFrequency's ``tau_k``, from the
+    low-passed knuckle load pressure, Eq. 52), tau_ref its value where kpL_ref was designed
+    (the F1 path's end with 581 kg). Why: the compensator's loop gain on the flex mode is
+    kpL times the load-pressure swing per tip oscillation, which is the mode's inertial
+    force m w^2 delta / A_a (Eq. 53) and thus shrinks with the payload while the structure's
+    own damping rate zeta w grows with w; the payload's share of the load is what tau_k
+    measures (tau_k = tau_0 + m_p g r). ``clamped`` is 1 in a tick where the ratio was
+    clamped or tau_k was not finite (then kpL_ref, the designed gain). Stateless.
+    """
+
+    inputs = ("x", "tau_k")
+    outputs = ("y", "gain", "clamped")
+    parameters = (
+        Param("kpL_ref"),
+        positive("tau_ref"),
+        Param("exponent", 0.0, 3.0),
+        positive("ratio_min"),
+        positive("ratio_max"),
+    )
+
+    def __init__(
+        self,
+        kpL_ref: float,
+        tau_ref: float,
+        exponent: float = 1.0,
+        ratio_min: float = 1.0,
+        ratio_max: float = 3.0,
+    ) -> None:
+        self.kpL_ref = self.check("kpL_ref", kpL_ref)
+        if not (math.isfinite(self.kpL_ref) and self.kpL_ref != 0.0):
+            raise ParameterError(
+                f"parameter 'kpL_ref' must be a finite non-zero gain, got {kpL_ref}"
+            )
+        self.tau_ref = self.check("tau_ref", tau_ref)
+        self.exponent = self.check("exponent", exponent)
+        self.ratio_min = self.check("ratio_min", ratio_min)
+        self.ratio_max = self.check("ratio_max", ratio_max)
+        if not self.ratio_min <= self.ratio_max:
+            raise ParameterError(
+                f"gain schedule: 'ratio_min' ({ratio_min}) must not exceed "
+                f"'ratio_max' ({ratio_max})"
+            )
+        self._out = [0.0, 0.0, 0.0]
+
+    def step(self, x: float, tau_k: float) -> list[float]:
+        out = self._out
+        clamped = 0.0
+        if math.isfinite(tau_k) and tau_k > 0.0:
+            r = (self.tau_ref / tau_k) ** self.exponent
+            if r < self.ratio_min:
+                r, clamped = self.ratio_min, 1.0
+            elif r > self.ratio_max:
+                r, clamped = self.ratio_max, 1.0
+        else:
+            r, clamped = 1.0, 1.0
+        g = self.kpL_ref * r
+        out[0] = g * x
+        out[1] = g
+        out[2] = clamped
         return out
