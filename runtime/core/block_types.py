@@ -20,6 +20,7 @@ from control_blocks.deadband import ContinuousDeadbandCompensation, DeadbandComp
 from control_blocks.deflection import (
     LOAD_CURVE_KEYS,
     LoadPressure,
+    LoadScheduledGain,
     LoadScheduledTipFrequency,
     StaticDeflectionCompensation,
     TipFrequency,
@@ -34,6 +35,7 @@ from control_blocks.integrators import (
 )
 from control_blocks.neural import MlpNetwork, WeightsError
 from control_blocks.path_generator import TrapezoidalPathGenerator
+from control_blocks.valve_linearisation import ValveLinearisation
 
 
 @dataclass(frozen=True)
@@ -217,6 +219,17 @@ def _tip_frequency_load(
         *(src.number(k) for k in LOAD_CURVE_KEYS),
         area_a=p.number("area_a", 0.017671),  # the knuckle's piston, as deflection_static
         curve=str(path),
+        lead_s=p.number("lead_s", 0.0),
+    )
+
+
+def _deflection_gain_load(p: Section, axis: str | None, ctx: BuildContext) -> LoadScheduledGain:
+    return LoadScheduledGain(
+        p.number("kpL_ref"),
+        p.number("tau_ref"),
+        p.number("exponent", 1.0),
+        p.number("ratio_min", 1.0),
+        p.number("ratio_max", 3.0),
     )
 
 
@@ -263,10 +276,15 @@ BLOCK_TYPES: dict[str, BlockType] = {
     "deadband_continuous": BlockType(
         ContinuousDeadbandCompensation, _deadband(ContinuousDeadbandCompensation), axis=True
     ),
+    "valve_linearisation": BlockType(
+        ValveLinearisation,
+        lambda p, axis, ctx: ValveLinearisation(p.raw("table_out"), p.raw("table_in")),
+    ),
     "high_pass": BlockType(HighPass, _high_pass),
     "load_pressure": BlockType(LoadPressure, _load_pressure, axis=True),
     "tip_frequency": BlockType(TipFrequency, _tip_frequency),
     "tip_frequency_load": BlockType(LoadScheduledTipFrequency, _tip_frequency_load),
+    "deflection_gain_load": BlockType(LoadScheduledGain, _deflection_gain_load),
     "deflection_static": BlockType(StaticDeflectionCompensation, _deflection_static),
     "low_pass": BlockType(LowPass, lambda p, axis, ctx: LowPass(ctx.ts, p.number("wf"))),
     "band_pass_adaptive": BlockType(
