@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from operator import itemgetter
 
 SETTLE_S = 1.0  # the spools close and the booms and slew stop within this
 TOLERANCE = 0.005  # m or rad: far above the sensors' noise, below any motion that matters
@@ -22,6 +23,12 @@ class StandstillWatch:
         """``names``/``indices``: the position inputs (``x_<axis>``) and their chain indices."""
         self.names = [n.removeprefix("x_") for n in names]
         self._idx = list(indices)
+        # the positions in one call, always as a sequence (itemgetter of one is a value)
+        self._take = (
+            itemgetter(*self._idx)
+            if len(self._idx) > 1
+            else (lambda v, i=tuple(self._idx): [v[j] for j in i])
+        )
         self._n = max(1, math.ceil(SETTLE_S / ts))
         self._ring = [[0.0] * len(self._idx) for _ in range(self._n)]  # the last SETTLE_S
         self._k = 0
@@ -31,8 +38,7 @@ class StandstillWatch:
     def update(self, inputs: Sequence[float], neutral: bool) -> str | None:
         """Record this tick's positions; the reason when the crane moves though neutral."""
         pos = self._ring[self._k % self._n]
-        for j, i in enumerate(self._idx):
-            pos[j] = inputs[i]
+        pos[:] = self._take(inputs)
         self._k += 1
         if not neutral:
             self._neutral_ticks = 0
