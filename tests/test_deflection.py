@@ -242,19 +242,18 @@ def test_the_lab_compensator_holds_the_gain_and_threshold_its_identification_giv
             load_controller(CONFIG_DIR / "controllers" / "deflection_static_dynamic.yaml"),
             profile=False,
         )
-        .block("u_main_comp")
-        .weights[1]
+        .block("kpl")
+        .kpL_ref
     )
     gain = nominal["valve"]["gain"] / lab["valve"]["gain"]
-    assert chain.block("u_comp").weights[0] == pytest.approx(nominal_kpl * gain, rel=0.01)
+    assert chain.block("kpl").kpL_ref == pytest.approx(nominal_kpl * gain, rel=0.01)
     threshold = lab["valve"]["threshold"] - nominal["valve"]["threshold"]
     db = chain.block("u_comp_db")
     assert db.u_out == pytest.approx(threshold, abs=2e-4)
     assert db.u_in == pytest.approx(-threshold, abs=2e-4)
-    tip = chain.block("tip_w")
-    assert (tip.c2, tip.c1, tip.c0) == pytest.approx(
-        (lab["fit"]["c2"], lab["fit"]["c1"], lab["fit"]["c0"])
-    )
+    tip = chain.block("tip_w")  # the lab plant's own load-scheduled curve
+    f = lab["fit"]
+    assert (*tip.a, *tip.b) == pytest.approx((f["a2"], f["a1"], f["a0"], f["b1"], f["b0"]))
 
 
 def test_the_valve_identification_sees_the_lab_valves_loss_and_play():
@@ -343,11 +342,9 @@ def test_the_curve_files_hold_both_curves_and_an_old_one_is_refused_by_name(tmp_
         assert doc["payloads_kg"] == [581.0, 400.0, 250.0, 150.0]
         assert doc["load_rms_residual"] < 0.5 * doc["rms_residual"]
     src = (CONFIG_DIR / "controllers/deflection_static_dynamic.yaml").read_text()
-    load = src.replace(
-        "{name: tip_w, type: tip_frequency, params: {curve: deflection/tip_frequency.yaml}, "
-        "connect: {x_t: x_telescope}}",
-        "{name: tip_w, type: tip_frequency_load, params: {curve: CURVE}, connect: {x_t: "
-        "x_telescope, x_knuckle: x_knuckle, p_load_knuckle: pl_knuckle_lp.y}}",
+    load = src.replace(  # the chain's tip_w (the load-scheduled one) on another file
+        "{name: tip_w, type: tip_frequency_load, params: {curve: deflection/tip_frequency.yaml",
+        "{name: tip_w, type: tip_frequency_load, params: {curve: CURVE",
     )
     assert load != src
     shutil.copy(CONFIG_DIR / "deflection/tip_frequency.yaml", tmp_path / "new.yaml")
@@ -362,13 +359,83 @@ def test_the_curve_files_hold_both_curves_and_an_old_one_is_refused_by_name(tmp_
         load_controller(tmp_path / "c.yaml")
 
 
-def test_the_dynamic_compensator_doubles_the_decay_at_400_kg_on_the_nominal_plant():
-    """Robustness at a payload other than F1's: 400 kg on the F1 path, the kick scaled
-    with the payload; measured 2.6x (the chain's x_t-only curve at 581 kg)."""
+@pytest.mark.parametrize("payload", [400.0, 250.0])
+def test_the_dynamic_compensator_doubles_the_decay_at_lighter_payloads_on_the_nominal_plant(
+    payload,
+):
+    """Robustness at payloads other than F1's, on the F1 path, the kick scaled with the
+    payload: the centre and gain scheduled on the knuckle's load torque. Measured 3.9x at
+    400 kg and 4.2x at 250 kg (before the schedule: 2.6x and 1.43x)."""
     from runtime.experiments.deflection import f1_run, kick_decay
 
-    rate = {
-        k: kick_decay(f1_run(c, 400.0))["envelope"]
+    runs = {
+        k: f1_run(c, payload)
         for k, c in (("static", "deflection_static"), ("dynamic", "deflection_static_dynamic"))
     }
+    rate = {k: kick_decay(r)["envelope"] for k, r in runs.items()}
     assert rate["dynamic"] >= 2.0 * rate["static"], rate
+    # the schedule was in effect: the gain above the designed one, within its clamp
+    kpl = runs["dynamic"]["kpl.gain"][runs["dynamic"]["kick_tick"]]
+    assert 1.2 * 2.0e-7 < -kpl < 2.5 * 2.0e-7
+
+
+# ---- the payload schedule of the dynamic compensator -------------------------------------------
+def test_the_gain_schedule_keeps_the_loop_gain_and_flags_its_clamps():
+    from control_blocks.deflection import LoadScheduledGain
+
+    g = LoadScheduledGain(-2.0e-7, 40000.0, 1.0, 1.0, 2.5)
+    y, gain, flag = g.step(1.0e5, 20000.0)
+    assert (gain, flag) == (pytest.approx(-4.0e-7), 0.0)
+    assert y == pytest.approx(-4.0e-2)
+    assert g.step(1.0e5, 80000.0)[1:] == [pytest.approx(-2.0e-7), 1.0]  # below ratio_min
+    assert g.step(1.0e5, 1000.0)[1:] == [pytest.approx(-5.0e-7), 1.0]  # above ratio_max
+    for bad in (math.nan, math.inf, -5.0, 0.0):  # no torque to schedule on: the designed gain
+        assert g.step(1.0e5, bad)[1:] == [pytest.approx(-2.0e-7), 1.0]
+    assert LoadScheduledGain(-2.0e-7, 40000.0, 2.0, 1.0, 9.0).step(1.0, 20000.0)[1] == (
+        pytest.approx(-8.0e-7)
+    )
+    with pytest.raises(ParameterError, match="kpL_ref"):
+        LoadScheduledGain(0.0, 40000.0)
+    with pytest.raises(ParameterError, match="ratio_min"):
+        LoadScheduledGain(-2.0e-7, 40000.0, 1.0, 3.0, 2.0)
+    with pytest.raises(ParameterError, match="tau_ref"):
+        LoadScheduledGain(-2.0e-7, -1.0)
+
+
+def test_the_centres_lead_is_the_band_pass_phase_at_the_mode(crane):
+    """lead_s 0: the centre on the curve (Eq. 58); else the critically damped band-pass
+    (Eq. 55) leads at the curve's frequency by w lead_s, up to its cap."""
+    from control_blocks.deflection import LEAD_MAX, LoadScheduledTipFrequency
+
+    args = (-8.0e-5, -5.5e-4, -9.3e-4, 7.9e-4, 2.6e-3, 1.5, 4.5, 14000.0, 58000.0)
+    x_k = 1.85
+    p_l = 40000.0 / (0.017671 * crane.geometry.knuckle.theta_dagger(x_k))
+    for lead in (0.0, 0.03, 0.07, 0.2):
+        wf, clamped, w, tau = LoadScheduledTipFrequency(
+            crane.geometry, *args, area_a=0.017671, lead_s=lead
+        ).step(2.0, x_k, p_l)
+        assert clamped == 0.0 and tau == pytest.approx(40000.0)
+        phase = math.pi / 2 - 2 * math.atan(w / wf)  # of 2 s wf / (s + wf)^2 at s = j w
+        assert phase == pytest.approx(min(w * lead, LEAD_MAX), abs=1e-9)
+        assert 5.0 < w < 15.0
+
+
+@pytest.mark.parametrize(
+    ("controller", "plant"),
+    [("deflection_static_dynamic", None), ("deflection_static_dynamic_lab", "lab")],
+)
+def test_the_gain_schedules_reference_torque_is_the_f1_ends_with_581_kg(controller, plant):
+    """tau_ref in the chains is what their tip_w measures at the F1 path's end with 581 kg, so
+    the gain there is the seed's (Table 7, or the lab's valve-corrected one): a change of the
+    plant or the curve that moves it fails here until the chain is brought along."""
+    from runtime.experiments import reproduce
+    from runtime.experiments.deflection import F1_PAYLOAD, f1_run
+
+    run = f1_run(controller, F1_PAYLOAD, plant and reproduce.plant_of(plant), kick=False)
+    k = run["end_tick"] + 300  # settled at the path's end
+    tau_ref = (
+        Chain(load_controller(CONFIG_DIR / "controllers" / f"{controller}.yaml"), profile=False)
+        .block("kpl")
+        .tau_ref
+    )
+    assert run["tip_w.tau_k"][k] == pytest.approx(tau_ref, rel=0.02)

@@ -1,11 +1,15 @@
 # Paper F's static and dynamic deflection compensation. Static: as deflection_static.
 # Dynamic (Paper F sec. 4, Eq. 52-62): the main cylinder's load pressure (Eq. 52) through the
-# critically damped band-pass centred on the tip's eigenfrequency at this telescope extension
-# (Eq. 55-62; the curve identified by `crane deflection identify`,
-# config/deflection/tip_frequency.yaml), times -kpL, added to the main valve command
-# (u_comp = kpL p_L G_BP(s), Eq. 57): the main cylinder yields to the oscillating part of its
-# load, which takes energy out of the flex mode. The band-pass passes nothing at standstill,
-# so the static compensation is untouched.
+# critically damped band-pass centred on the tip's eigenfrequency (Eq. 55-62), times -kpL,
+# added to the main valve command (u_comp = kpL p_L G_BP(s), Eq. 57): the main cylinder yields
+# to the oscillating part of its load, which takes energy out of the flex mode. The band-pass
+# passes nothing at standstill, so the static compensation is untouched. Beyond the seed
+# (which ran one payload, 581 kg), both are scheduled on the payload through the knuckle's
+# load torque tau_k (control_blocks/deflection.py): the centre on the curve
+# 1/w^2 = a(x_t) + b(x_t) tau_k identified over 150-581 kg (config/deflection/
+# tip_frequency.yaml, `crane deflection identify`), led by lead_s (below), and the gain
+# kpL_ref tau_ref / tau_k, so the loop gain the seed's kpL gives at 581 kg is kept at lighter
+# payloads, whose load-pressure swing per tip oscillation is smaller.
 #
 # The static part, as in deflection_static: the 4-actuator path control of deflection_none:
 # the path's main and knuckle references are moved so the deflected tip lands where the rigid
@@ -43,12 +47,20 @@ blocks:
   - {name: pff_telescope, type: position_feedforward, axis: telescope, params: {kp: 2.0, kff_in: 2.5}, connect: {x_ref: path.x_ref_telescope, v_ref: path.v_ref_telescope, x: x_telescope}}
   # the dynamic compensator on the main cylinder
   - {name: pl_main, type: load_pressure, axis: main, connect: {p_a: p_main_a, p_b: p_main_b}}
-  - {name: tip_w, type: tip_frequency, params: {curve: deflection/tip_frequency.yaml}, connect: {x_t: x_telescope}}
+  # the centre: lead_s 0.05 s puts it above the mode (wf = w tan(pi/4 + w lead_s / 2), 13.4
+  # rad/s on a mode of 8.6 at the F1 path's end with 581 kg), a phase lead that makes up for
+  # the valve's lag; centred on the mode the 581 kg decay is too fast to measure (fewer than
+  # three peaks), the lighter payloads' slower (250 kg 1.65x; measured, F1 path)
+  - {name: tip_w, type: tip_frequency_load, params: {curve: deflection/tip_frequency.yaml, lead_s: 0.05}, connect: {x_t: x_telescope, x_knuckle: x_knuckle, p_load_knuckle: pl_knuckle_lp.y}}
   - {name: bp_main, type: band_pass_adaptive, params: {wf_min: 2.0, wf_max: 30.0}, connect: {x: pl_main.p_load, wf: tip_w.wf}}
-  # kpL = 0.02 1/bar (Paper F Table 7) = 2e-7 1/Pa (pressures are in Pa), with the minus sign
-  # that makes the cylinder yield to its load: the seed's main cylinder is ours (D 160 / d 100,
-  # 40 l/min), so its gain carries over. The other sign excites the mode (measured).
-  - {name: u_main_comp, type: sum, params: {weights: [1.0, -2.0e-7]}, connect: {x0: pff_main.u, x1: bp_main.y}}
+  # kpL_ref = 0.02 1/bar (Paper F Table 7) = 2e-7 1/Pa (pressures are in Pa), with the minus
+  # sign that makes the cylinder yield to its load: the seed's main cylinder is ours (D 160 /
+  # d 100, 40 l/min), so its gain carries over. The other sign excites the mode (measured).
+  # tau_ref: the knuckle's load torque at the F1 path's end with 581 kg on this plant
+  # (tip_w.tau_k, measured 38.3 kN m; tests/test_deflection.py checks it); the ratio
+  # tau_ref / tau_k is held to 1..2.5 (150 kg gives 1.87).
+  - {name: kpl, type: deflection_gain_load, params: {kpL_ref: -2.0e-7, tau_ref: 38300.0, exponent: 1.0, ratio_min: 1.0, ratio_max: 2.5}, connect: {x: bp_main.y, tau_k: tip_w.tau_k}}
+  - {name: u_main_comp, type: sum, params: {weights: [1.0, 1.0]}, connect: {x0: pff_main.u, x1: kpl.y}}
   - {name: deadband_main, type: deadband_continuous, axis: main, params: {transition: 0.002}, connect: {u: u_main_comp.y}, outputs: {u: u_main}}
   - for_each: [slew, knuckle, telescope]
     name: deadband_<axis>

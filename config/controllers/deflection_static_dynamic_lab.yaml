@@ -47,11 +47,15 @@ blocks:
   - {name: pff_telescope, type: position_feedforward, axis: telescope, params: {kp: 2.0, kff_in: 2.5}, connect: {x_ref: path.x_ref_telescope, v_ref: path.v_ref_telescope, x: x_telescope}}
   # the dynamic compensator on the main cylinder
   - {name: pl_main, type: load_pressure, axis: main, connect: {p_a: p_main_a, p_b: p_main_b}}
-  - {name: tip_w, type: tip_frequency, params: {curve: deflection/tip_frequency_lab.yaml}, connect: {x_t: x_telescope}}
+  # payload-scheduled as deflection_static_dynamic (which says how): the centre on this
+  # plant's load curve, led by lead_s 0.07 s (this valve lags more: centred on the mode the
+  # F1 decay was 1.80x, with 0.07 s 5.2x; measured, F1 path, 581 kg)
+  - {name: tip_w, type: tip_frequency_load, params: {curve: deflection/tip_frequency_lab.yaml, lead_s: 0.07}, connect: {x_t: x_telescope, x_knuckle: x_knuckle, p_load_knuckle: pl_knuckle_lp.y}}
   - {name: bp_main, type: band_pass_adaptive, params: {wf_min: 2.0, wf_max: 30.0}, connect: {x: pl_main.p_load, wf: tip_w.wf}}
-  # -kpL with the lab valve's gain (above), then its threshold
-  - {name: u_comp, type: sum, params: {weights: [-4.0e-7]}, connect: {x0: bp_main.y}}
-  - {name: u_comp_db, type: deadband_continuous, params: {u_out: 0.0086, u_in: -0.0086, transition: 0.005}, connect: {u: u_comp.y}}
+  # -kpL with the lab valve's gain (above), scheduled on the payload (tau_ref: tip_w.tau_k at
+  # the F1 path's end with 581 kg on this plant, measured 40.5 kN m), then its threshold
+  - {name: kpl, type: deflection_gain_load, params: {kpL_ref: -4.0e-7, tau_ref: 40500.0, exponent: 1.0, ratio_min: 1.0, ratio_max: 2.5}, connect: {x: bp_main.y, tau_k: tip_w.tau_k}}
+  - {name: u_comp_db, type: deadband_continuous, params: {u_out: 0.0086, u_in: -0.0086, transition: 0.005}, connect: {u: kpl.y}}
   - {name: u_main_comp, type: sum, params: {weights: [1.0, 1.0]}, connect: {x0: pff_main.u, x1: u_comp_db.u}}
   - {name: deadband_main, type: deadband_continuous, axis: main, params: {transition: 0.002}, connect: {u: u_main_comp.y}, outputs: {u: u_main}}
   - for_each: [slew, knuckle, telescope]

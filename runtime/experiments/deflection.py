@@ -692,6 +692,10 @@ def f1_run(
             "u_comp_db.u",
             "pl_main.p_load",
             "tip_w.wf",
+            "tip_w.w_tip",
+            "tip_w.tau_k",
+            "kpl.y",
+            "kpl.gain",
             "pff_main.u",
         )
         if s in index
@@ -751,7 +755,8 @@ def kick_decay(run: dict) -> dict:
 
 
 def _kp_l(run: dict) -> float:
-    """The dynamic compensator's gain in the run's chain (the weight of bp_main.y)."""
+    """The dynamic compensator's fixed gain in the run's chain (the weight of bp_main.y), for
+    a chain without a gain schedule (one with it records its command, kpl.y)."""
     from runtime.core.chain import Chain, load_controller
 
     cfg = load_controller(CONFIG_DIR / "controllers" / f"{run['controller']}.yaml")
@@ -765,6 +770,8 @@ def u_comp(run: dict) -> np.ndarray:
     """The dynamic compensator's command added to the main valve's (Paper F Eq. 57)."""
     if "u_comp_db.u" in run:
         return run["u_comp_db.u"]
+    if "kpl.y" in run:  # the gain scheduled on the payload
+        return run["kpl.y"]
     return run["bp_main.y"] * _kp_l(run)
 
 
