@@ -369,11 +369,27 @@ ZETA_TOL = 0.20
 KICK_NS = 6.0  # N s along x on the 62.5 kg payload; scaled with a variant's mass (same swing)
 
 
+# a plant with its own valve identification runs its own anti-swing chains, as the seed ran its
+# laboratory crane on parameters identified there (config/controllers/*_lab.yaml say which)
+SWING_PLANT_CONTROLLERS = {
+    "lab": {
+        c: f"{c}_lab"
+        for c in ("no_anti_swing", "anti_swing_2d", "anti_swing_3d", "anti_swing_3d_pf")
+    }
+}
+
+
+def swing_controller(controller: str, plant: Plant | None) -> str:
+    """The anti-swing rows' ``controller`` on ``plant`` (None: nominal), its own if it has one."""
+    kind = "nominal" if plant is None else plant.kind
+    return SWING_PLANT_CONTROLLERS.get(kind, {}).get(controller, controller)
+
+
 def _swing_run(controller: str, points, plant: Plant | None, start: str) -> dict:
     """One anti-swing scenario run held HOLD_S after the path: the path's part (its figures
     and the forced-swing floor) and the residual swing of each angle after it."""
     res = simulate(
-        controller,
+        swing_controller(controller, plant),
         points,
         payload=payload_of(plant, PAYLOAD),
         start=start,
@@ -410,7 +426,7 @@ def c1_evaluate(plant: Plant | None, traces: bool) -> tuple[dict, dict]:
     zeta, late = {}, {}
     for ka in (5.0, 30.0, 60.0):
         res, _, _ = simulate(
-            "anti_swing_2d",
+            swing_controller("anti_swing_2d", plant),
             hold,
             payload=pay,
             impulse=(KICK_NS * pay / PAYLOAD, 0.0, 0.0),
@@ -998,8 +1014,12 @@ def survey_path(task: tuple) -> dict:
     """One survey path: no anti-swing against ``controller``, the forced-swing floor."""
     plant, planar, controller, pts = task
     home = "reproduce_c1" if planar else "reproduce_c2"  # the start the path returns to
-    none = simulate("no_anti_swing", pts, payload=PAYLOAD, start=home, plant=plant)[0]
-    ours = simulate(controller, pts, payload=PAYLOAD, start=home, plant=plant)[0]
+    none = simulate(
+        swing_controller("no_anti_swing", plant), pts, payload=PAYLOAD, start=home, plant=plant
+    )[0]
+    ours = simulate(
+        swing_controller(controller, plant), pts, payload=PAYLOAD, start=home, plant=plant
+    )[0]
     floor = forced_swing_floor(none, ZETA_DESIGN, WIRE)
     rms0, rms1 = swing_rms(none), swing_rms(ours)
     row = {"controller": controller, "points": pts, "duration_s": round(float(none.t[-1]), 1)}

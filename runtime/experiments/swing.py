@@ -136,3 +136,104 @@ def damping_from_decay(alpha: np.ndarray, ts: float, wire_length: float) -> floa
 def head(res, k: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """The first ``k`` ticks of the named columns (the path, without the hold after it)."""
     return {n: res[n][:k] for n in names}
+
+
+# ---- the anti-swing's valves at small openings (a plant's own identification) -------------------
+# The chain commands (before its deadband compensation) the anti-swing gives near standstill
+# and just above: a tip speed of ka x 0.5-5 mrad is 0.002-0.03 m/s, 0.01-0.3 of each valve
+VALVE_AMPLITUDES = (0.02, 0.03, 0.04, 0.06, 0.08, 0.12, 0.2, 0.3, 0.5)
+VALVE_AXES = ("slew", "main", "knuckle")
+VALVE_POSE = {"slew": 0.0, "main": 1.30, "knuckle": 1.75, "telescope": 2.0}  # C1 / C2 start
+VALVE_PAYLOAD = 62.5  # kg on a 2 m wire (Paper C/E)
+VALVE_WIRE = 2.0
+
+
+def identify_valves(plant="nominal", axes=VALVE_AXES, ts: float = 0.01) -> dict:
+    """What the anti-swing's commands become on this plant's valves, measured as the seed
+    identified its deadbands (Paper F Table 6, sec. 7) and as `crane deflection identify`
+    does for the main valve (runtime/experiments/deflection.py, identify_valve), here at the
+    anti-swing scenarios' start pose with their payload: from rest, a 0.3 s move the other way
+    (the valve's play reversed, as it is every half-period of a swing), 0.3 s of neutral, then a
+    command u through the chain's deadband compensation (the crane file's deadbands, transition
+    0.002) for 0.6 s; the actuator's rate over the last 0.3 s times its kff (A/Qmax) is the
+    command an ideal valve (Q = Qmax u) would have needed for it. Per axis and direction:
+    ``points`` [u, delivered], ``threshold`` and ``gain`` of the line delivered = gain
+    (u - threshold) through the small openings that moved (u <= 0.08) and the ``progression``
+    k of the curve delivered = gain0 o (1 - k + k o), o = u - threshold, through all of them
+    (``gain0`` its gain at o -> 0)."""
+    from control_blocks.deadband import ContinuousDeadbandCompensation
+    from plant_emulator.model import CraneEmulator
+    from plant_emulator.params import load_emulator, resolve_plant
+
+    params = plant.params() if hasattr(plant, "params") else load_emulator(resolve_plant(plant))
+    emu = CraneEmulator(params)
+    names = ("slew", "main", "knuckle", "telescope")
+    out: dict = {"plant": str(params.plant)}
+    for axis in axes:
+        act = params.crane.actuators[axis]
+        j = names.index(axis)
+        key = "slew_angle" if axis == "slew" else f"{axis}_stroke"
+        res: dict = {}
+        for name, sign, kff in (("out", 1.0, act.kff_out), ("in", -1.0, act.kff_in)):
+            pts = []
+            for amp in VALVE_AMPLITUDES:
+                db = ContinuousDeadbandCompensation(act.deadband_out, act.deadband_in, 0.002)
+                emu.reset(pose=VALVE_POSE, payload_mass=VALVE_PAYLOAD, wire_length=VALVE_WIRE)
+                x = []
+                for u, n in ((0.0, 20), (-sign * 0.05, 30), (0.0, 30), (sign * amp, 60)):
+                    for _ in range(n):
+                        cmd = [0.0] * 5
+                        cmd[j] = db.step(u)
+                        x.append(emu.step(cmd)[0].values[key])
+                rate = np.polyfit(np.arange(30) * ts, np.array(x[-30:]), 1)[0]
+                pts.append((amp, sign * rate * kff))
+            p = np.array(pts)
+            small = p[(p[:, 0] <= 0.08) & (p[:, 1] > 0.003)]  # moved: 0.3 % of the full flow
+            if len(small) < 2:
+                raise ValueError(f"the {axis} valve barely moved its actuator {name}-stroke")
+            gain, icpt = np.polyfit(small[:, 0], small[:, 1], 1)
+            thr = float(-icpt / gain)
+            moved = p[p[:, 1] > 0.003]
+            o = moved[:, 0] - thr
+            # delivered = a o + b o^2: gain0 = a, k = b / (a + b) (f(1) = gain0 / (1 - k))
+            (b, a), *_ = np.linalg.lstsq(np.column_stack([o**2, o]), moved[:, 1], rcond=None)
+            res[name] = {
+                "gain": float(gain),
+                "threshold": thr,
+                "gain0": float(a),
+                "progression": float(b / (a + b)) if a + b > 0 else 0.0,
+                "points": [[float(u), float(d)] for u, d in p],
+            }
+        out[axis] = res
+    return out
+
+
+def _delivered_curve(ident: dict) -> tuple[np.ndarray, np.ndarray]:
+    """An identified direction's curve as (u, delivered), from (threshold, 0) on through the
+    points that moved, made non-decreasing (a point that delivered less than the one before
+    it is taken at the one before it's flow)."""
+    p = np.array(ident["points"])
+    p = p[p[:, 1] > 0.003]
+    u = np.concatenate([[ident["threshold"]], p[:, 0]])
+    q = np.maximum.accumulate(np.concatenate([[0.0], p[:, 1]]))
+    return u, q
+
+
+def linearisation_table(reference: dict, plant: dict) -> list[list[float]]:
+    """[u, u_valve] pairs for one axis and direction: the command ``plant``'s valve needs to
+    deliver what ``reference``'s delivers at u (both identify_valves entries), at each
+    amplitude the test used: the inverse of the plant's identified flow curve after the
+    reference's, its threshold included (the valve_linearisation block's table)."""
+    ur, qr = _delivered_curve(reference)
+    up, qp = _delivered_curve(plant)
+    rows = []
+    for u in VALVE_AMPLITUDES:
+        q = float(np.interp(u, ur, qr))
+        # the plant's command for that flow; beyond its last point on the last segment's slope
+        if q <= qp[-1]:
+            v = float(np.interp(q, qp, up))
+        else:
+            slope = (up[-1] - up[-2]) / max(qp[-1] - qp[-2], 1e-9)
+            v = float(up[-1] + slope * (q - qp[-1]))
+        rows.append([u, round(max(v, rows[-1][1] if rows else 0.0), 4)])
+    return rows
