@@ -139,3 +139,81 @@ def test_3d_anti_swing_and_pressure_feedback_on_the_reproduction_path():
     assert np.all(rms["anti_swing_3d_pf"] < 0.5 * rms["no_anti_swing"])
     osc = {n: band_rms(swing_angles(r)[1], *BETA_BAND_HZ) for n, r in runs.items()}
     assert osc["anti_swing_3d_pf"] < 0.5 * osc["anti_swing_3d"]
+
+
+# ---- the lab plant: the anti-swing chains on its own valve identification --------------------
+def test_valve_linearisation_maps_each_direction_through_its_table():
+    """The rows joined by (0, 0) and (1, 1), odd in u through each direction's own table,
+    continuous at 0 (a ramp to the first row's threshold, no jump) and monotone."""
+    from control_blocks.valve_linearisation import ValveLinearisation
+
+    b = ValveLinearisation([[0.02, 0.04], [0.5, 0.6]], [[0.02, 0.03], [0.5, 0.7]])
+    assert b.step(0.0) == 0.0
+    assert b.step(0.01) == pytest.approx(0.02) and b.step(-0.01) == pytest.approx(-0.015)
+    assert b.step(0.02) == pytest.approx(0.04) and b.step(-0.5) == pytest.approx(-0.7)
+    assert b.step(0.75) == pytest.approx(0.8) and b.step(1.0) == pytest.approx(1.0)
+    assert b.step(1e-9) == pytest.approx(2e-9)
+    u = np.linspace(-1, 1, 401)
+    y = [b.step(x) for x in u]
+    assert np.all(np.diff(y) >= 0)
+
+
+@pytest.mark.parametrize(
+    "out, why",
+    [
+        ([], "at least one"),
+        ([[0.1, 0.2], [0.05, 0.3]], "must increase"),
+        ([[0.1, 0.2], [0.2, 0.1]], "not decrease"),
+        ([[0.1]], r"\[u, u_valve\]"),
+        ([[0.1, 1.5]], "table_out"),
+    ],
+)
+def test_valve_linearisation_refuses_a_bad_table(out, why):
+    from control_blocks.valve_linearisation import ValveLinearisation
+
+    with pytest.raises(ParameterError, match=why):
+        ValveLinearisation(out, [[0.02, 0.03]])
+
+
+def test_lab_controllers_carry_the_plants_identified_valves():
+    """Each lab anti-swing chain's lin_<axis> rows are linearisation_table of a fresh
+    identification of both plants (runtime/experiments/swing.py), and the lab valves need
+    more command than the nominal ones at every small opening (their play and curve)."""
+    from runtime.core.chain import Chain, load_controller
+    from runtime.experiments.reproduce import CONFIG_DIR, SWING_PLANT_CONTROLLERS
+    from runtime.experiments.swing import identify_valves, linearisation_table
+
+    nominal, lab = identify_valves("nominal"), identify_valves("lab")
+    for name in [*SWING_PLANT_CONTROLLERS["lab"].values(), "anti_swing_2d_lab"]:
+        chain = Chain(load_controller(CONFIG_DIR / "controllers" / f"{name}.yaml"), profile=False)
+        for axis in ("slew", "main", "knuckle"):
+            block = chain.block(f"lin_{axis}")
+            for d, rows in (("out", block.table_out), ("in", block.table_in)):
+                want = linearisation_table(nominal[axis][d], lab[axis][d])
+                assert np.allclose(rows, want, atol=2e-3), (name, axis, d)
+                assert all(v > u for u, v in rows[:4]), (name, axis, d)
+
+
+def test_swing_rows_pick_a_lab_plants_own_chains(tmp_path):
+    from runtime.experiments.reproduce import plant_of, swing_controller
+
+    assert swing_controller("anti_swing_3d_pf", None) == "anti_swing_3d_pf"
+    assert swing_controller("anti_swing_3d_pf", plant_of("nominal")) == "anti_swing_3d_pf"
+    assert swing_controller("anti_swing_3d", plant_of("lab")) == "anti_swing_3d_lab"
+    assert swing_controller("no_anti_swing", plant_of("lab"), planar=True) == "no_anti_swing"
+    assert swing_controller("anti_swing_2d", plant_of("lab")) == "anti_swing_2d"
+    f = tmp_path / "warm.yaml"
+    f.write_text("base: lab.yaml\nsupply: {pump_time_constant: 0.1}\n")
+    assert swing_controller("no_anti_swing", plant_of(f)) == "no_anti_swing_lab"
+
+
+def test_c2_on_the_lab_plant_meets_the_residual_target():
+    """C2 on the lab plant (make reproduce C2 --plant lab): the residual alpha and beta after
+    the path cut >= 90 % against the same chain without anti-swing, and alpha's also below
+    10 % of what the chain without the valve linearisation was left with (3.81 mrad)."""
+    from runtime.experiments.reproduce import c2_evaluate, c2_judge, plant_of
+
+    fig, _ = c2_evaluate(plant_of("lab"), traces=False)
+    _, ok = c2_judge(fig, "lab")
+    assert ok
+    assert fig["alpha_residual_pf_mrad"] < 0.381

@@ -12,6 +12,10 @@
 # flow the nominal plant's delivers at u (linearisation_table; tests/test_anti_swing.py
 # re-identifies both plants and checks the rows), so the chain's gains, tuned on the nominal
 # plant, see the valve they were tuned on. Everything else as anti_swing_2d.yaml.
+# Not chosen by crane reproduce C1 (runtime/experiments/reproduce.py SWING_PLANT_CONTROLLERS):
+# on the C1 path it gives zeta 0.57 against Eq. 3.47's 0.56 (the nominal chain 0.49 here), but
+# on 4 random 2D survey paths it removed 62 / 87 / 8 / 74 % of the swing above the floor
+# against the nominal chain's 78 / 96 / 58 / 77 % (the paths that saturate the valves).
 name: anti_swing_2d_lab
 crane: crane_hmf2020k4.yaml
 period_ms: 10
