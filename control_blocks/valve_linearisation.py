@@ -1,5 +1,11 @@
 """Valve linearisation: the inverse of a valve's identified flow curve, beside the deadband
-compensation (the chain's command is the flow it wants, as a share of Qmax)."""
+compensation (the chain's command is the flow it wants, as a share of Qmax).
+
+Beyond the seed: its controllers assume the ideal pressure-compensated valve Q = Qmax u once
+the deadband is compensated (Paper A Eq. 8 and Eq. 34); on its laboratory crane the seed
+met the real valve only through identified deadbands (Paper A Table 5) and adapted gains
+(Paper B). This block undoes the rest of a measured flow curve, so gains tuned on the ideal
+valve see it again."""
 
 from __future__ import annotations
 
