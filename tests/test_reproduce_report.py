@@ -272,3 +272,24 @@ def test_survey_anti_swing_lowers_the_swing_on_random_paths(tmp_path, monkeypatc
             assert a["ours_mrad"] < 0.8 * a["none_mrad"], (row["points"], angle)
             assert a["floor_mrad"] < a["none_mrad"]
     assert json.loads((tmp_path / "runs/reproduce/survey.json").read_text()) == rows
+
+
+def test_a_long_series_is_plotted_as_its_envelope_in_few_points():
+    """B1/B2's 2250 s runs have 225,000 samples a line: the plot draws each bucket's minimum
+    and maximum (the same envelope, every spike kept) in at most PLOT_POINTS points, each at
+    its bucket's time; a short series is drawn as it is."""
+    import numpy as np
+
+    from runtime.experiments.reproduce import PLOT_POINTS, TS, _for_plot
+
+    y = np.sin(np.arange(225_000) * 0.01)
+    y[123_456] = 7.0  # one spike, one sample wide
+    t, v = _for_plot(5.0, y)
+    assert len(t) == len(v) <= PLOT_POINTS
+    assert v.max() == 7.0 and v.min() == y.min()
+    assert t[0] >= 5.0 and t[-1] <= 5.0 + len(y) * TS and np.all(np.diff(t) >= 0)
+    assert abs(t[np.argmax(v)] - (5.0 + 123_456 * TS)) < 2 * len(y) / PLOT_POINTS * TS
+    t, v = _for_plot(1.0, np.arange(10.0))
+    assert list(v) == list(range(10)) and t[1] - t[0] == pytest.approx(TS)
+    t, v = _for_plot(0.0, np.r_[np.zeros(99_999), -3.0])  # the last sample is drawn too
+    assert v.min() == -3.0

@@ -820,6 +820,24 @@ def print_report(report: dict) -> None:
     print(f"figures from commit {report.get('commit') or 'unknown'}")
 
 
+PLOT_POINTS = 4000  # per line: about what a 1100 px wide panel can show
+
+
+def _for_plot(start: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) of a series sampled every TS from ``start``; a longer one than PLOT_POINTS as
+    each bucket's minimum and maximum, so the drawn envelope is the same (B1/B2's 2250 s runs
+    have 225,000 samples a line, and matplotlib drawing them all was crane reproduce's
+    memory peak)."""
+    n = len(y)
+    if n <= PLOT_POINTS:
+        return start + np.arange(n) * TS, y
+    k = -(-2 * n // PLOT_POINTS)  # samples per bucket, two points drawn per bucket
+    m = -(-n // k)
+    b = np.pad(y, (0, m * k - n), mode="edge").reshape(m, k)  # the last bucket may be short
+    t = start + np.minimum(np.arange(m) * k + k / 2, n - 1) * TS
+    return np.repeat(t, 2), np.column_stack((b.min(axis=1), b.max(axis=1))).ravel()
+
+
 def _plot_grid(name: str, title: str, columns: dict[str, dict], ylabel: str) -> str:
     """One figure: a column per plant (``columns[plant]``: panel -> label -> (start s, values),
     and ``_spans``: time spans to shade), a row per panel; written to runs/reproduce/NAME.png."""
@@ -840,7 +858,7 @@ def _plot_grid(name: str, title: str, columns: dict[str, dict], ylabel: str) -> 
         for i, panel in enumerate(panels):
             ax = axes[i, j]
             for label, (start, y) in col.get(panel, {}).items():
-                ax.plot(start + np.arange(len(y)) * TS, y, label=label, lw=0.8)
+                ax.plot(*_for_plot(start, np.asarray(y)), label=label, lw=0.8)
             for t0, t1 in col.get("_spans", ()):
                 ax.axvspan(t0, t1, color="0.85", zorder=0)
             ax.set_title(f"{plant}: {panel}" if plant else panel)
