@@ -31,6 +31,14 @@ SAMPLE_PARAMS = {
     "conditional_integrator": {"lower": -0.5, "upper": 0.5, "u_limit": 0.5},
     "differentiator": {"wf": 20.0},
     "adaptive_feedforward": {"gamma": 500.0, "z_out": 10.0, "z_in": 5.0},
+    # the shipped chains' settings (config/controllers/deflection_static_dynamic.yaml,
+    # anti_swing_3d_pf_lab.yaml)
+    "tip_frequency_load": {"curve": "deflection/tip_frequency.yaml", "lead_s": 0.05},
+    "deflection_gain_load": {"kpL_ref": -2.0e-7, "tau_ref": 38300.0},
+    "valve_linearisation": {
+        "table_out": [[0.02, 0.0427], [0.2, 0.2843]],
+        "table_in": [[0.02, 0.0429], [0.2, 0.2677]],
+    },
 }
 # a plausible value for each input port name (anti-swing needs positions on the crane)
 PORT_VALUE = {"x_slew": 0.2, "x_main": 1.4, "x_knuckle": 1.7, "wire_length": 2.0}

@@ -98,6 +98,14 @@ SAMPLE_PARAMS = {
     "path_generator": {"axes": ["main"]},
     "anti_swing": {"ka": 5.0},
     "high_pass": {"tf": 3.0},
+    # the shipped chains' settings (config/controllers/deflection_static_dynamic.yaml,
+    # anti_swing_3d_pf_lab.yaml)
+    "tip_frequency_load": {"curve": "deflection/tip_frequency.yaml", "lead_s": 0.05},
+    "deflection_gain_load": {"kpL_ref": -2.0e-7, "tau_ref": 38300.0},
+    "valve_linearisation": {
+        "table_out": [[0.02, 0.0427], [0.2, 0.2843]],
+        "table_in": [[0.02, 0.0429], [0.2, 0.2677]],
+    },
 }
 
 
@@ -111,6 +119,14 @@ def test_declared_parameters_are_exactly_the_ones_the_builder_reads(crane, type_
     )
     assert seen <= set(kind.params), seen - set(kind.params)
     assert set(kind.params) <= seen, set(kind.params) - seen
+
+
+def test_a_curve_coefficient_beside_the_curve_file_is_refused_naming_it(crane):
+    """tip_frequency_load reads its coefficients from the identified curve file: one written
+    beside ``curve`` would be silently ignored, so it is refused by name."""
+    params = Section({"curve": "deflection/tip_frequency.yaml", "a2": 0.1}, "f.yaml", "params")
+    with pytest.raises(ConfigError, match=r"params\.a2.*curve file holds it"):
+        BLOCK_TYPES["tip_frequency_load"].build(params, None, BuildContext(ts=0.01, crane=crane))
 
 
 # ---- 2. duplicate keys -----------------------------------------------------------------------

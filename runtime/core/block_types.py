@@ -211,7 +211,11 @@ def _tip_frequency_load(
     p: Section, axis: str | None, ctx: BuildContext
 ) -> LoadScheduledTipFrequency:
     """A curve file of `crane deflection identify` with the load coefficients (fit: a2 .. b0);
-    an older file without them is refused, naming the missing key."""
+    an older file without them is refused, naming the missing key; a coefficient written
+    beside ``curve`` is refused too (the file holds it: it would be silently ignored)."""
+    given = [k for k in LOAD_CURVE_KEYS if p.has(k)]
+    if given:
+        raise p.error(given[0], "given with 'curve': the curve file holds it")
     path, src = _data_file(p, "curve")
     src = src.section("fit")
     return LoadScheduledTipFrequency(
