@@ -65,6 +65,7 @@ from contracts.can_frames import (
     open_bus,
 )
 from contracts.hal import (
+    DRIVE_SW_FAULT,
     ChannelHealth,
     DriveOffWatch,
     Faults,
@@ -174,6 +175,11 @@ class CanHal:
         self._disabled = False
         self._opened_ns = clock()
         self._opened_wall = frame_clock() if frame_clock is not None else 0.0
+        # after a reset, a valve's or drive's latched fault is believed again only from frames
+        # received (by their own stamp) after it: one received earlier was sent before the
+        # reset and sat in the socket while the loop was stalled; drained now, it would latch
+        # the cleared fault again (the vcan guest's frozen-runtime scenario found it)
+        self._fault_reports_from_ns = 0
 
     # ---- receive ----
     def _fault(self, text: str) -> None:
@@ -240,7 +246,7 @@ class CanHal:
             self._status_rx_ns[valve] = now
             state = int(sig["State"])
             self.valve_state[valve] = VALVE_STATE[state]
-            if state == 1:
+            if state == 1 and now >= self._fault_reports_from_ns:
                 code = int(sig["FaultCode"])
                 self._fault(f"valve {valve} reports a fault: {FAULT_CODES.get(code, code)}")
         for ch in self._by_message.get(name, ()):
@@ -272,14 +278,14 @@ class CanHal:
         h = self._health[f"drive_{a}"]
         h.received += 1
         h.last_rx_ns = now
+        stale = now < self._fault_reports_from_ns  # its latched fault predates the reset
         if name.startswith("DriveStatus2_"):
             d.dc_link_v = float(sig["DcLinkVoltage"])
             d.fault_code = int(sig["FaultCode"])
             d.load_holding = int(sig["LoadHolding"])
             d.status2_rx_ns = now
-            for why in drive_faults(
-                a, None, d.fault_code, d.dc_link_v, self.drive_opts.dc_link_max_v
-            ):
+            code = 0 if stale else d.fault_code  # the HAL's own DC-link check counts anyway
+            for why in drive_faults(a, None, code, d.dc_link_v, self.drive_opts.dc_link_max_v):
                 self._fault(why)
             period = self._drive_periods[1]
             off = self._off.report(a, period, lh_open=bool(d.load_holding), kind="2")
@@ -288,7 +294,7 @@ class CanHal:
             d.speed_rpm = float(sig["ActualVelocity"])
             d.torque_nm = float(sig["Torque"])
             d.status_rx_ns = now
-            for why in drive_faults(a, status_word=sw):
+            for why in drive_faults(a, status_word=sw & ~DRIVE_SW_FAULT if stale else sw):
                 self._fault(why)
             off = self._off.report(
                 a, self._drive_periods[0], bool(sw & SW_OPERATION_ENABLED), bool(sw & SW_LH_OPEN)
@@ -410,6 +416,7 @@ class CanHal:
         """Clear latched HAL faults, the valves' latched faults (ValveReset to all) and the
         drives' (a fault reset, CiA 402 bit 7; the next writes walk the enable sequence)."""
         self.faults.clear()
+        self._fault_reports_from_ns = self.clock()
         self.error_frames = 0
         self._tx_failing = 0
         self._disabled = False

@@ -283,6 +283,34 @@ def test_a_frame_drained_late_keeps_its_real_age():
         raw.shutdown()
 
 
+def test_a_valve_fault_sent_before_a_reset_and_drained_after_it_does_not_latch_again():
+    """Found by the vcan guest's frozen-runtime scenario: the valves' command-timeout status
+    frames queued in the socket while the runtime was stopped were drained after the
+    operator's reset and latched the cleared fault again (path B refused). A fault report is
+    believed again from frames received after the reset; one received after it latches."""
+    clocks = _Clocks()
+    hal, hal_bus, raw = _stamped_bench(clocks)
+    try:
+        clocks.advance(1.0)
+        old = MM.encode("ValveStatus_Main", {"ActualSpool": 0.0, "State": 1, "FaultCode": 1}, 0)
+        old.timestamp = clocks.wall  # the valve's fault, received before the reset...
+        raw.send(old)
+        clocks.advance(0.005)
+        hal.reset()  # ...which the operator sends before the loop drained it
+        clocks.advance(0.005)
+        hal.read()
+        assert not any("valve main" in f for f in hal.faults)
+        new = MM.encode("ValveStatus_Main", {"ActualSpool": 0.0, "State": 1, "FaultCode": 1}, 1)
+        new.timestamp = clocks.wall  # the fault persists after the reset: believed
+        raw.send(new)
+        clocks.advance(0.005)
+        hal.read()
+        assert "valve main reports a fault: command timeout" in hal.faults
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()
+
+
 @pytest.mark.parametrize(
     "stamp", [0.0, math.nan, math.inf, -1.0, 1e300, "future"], ids=lambda s: str(s)
 )
