@@ -13,9 +13,8 @@ from pathlib import Path
 
 from config import ConfigError, Section, show
 from contracts.emulator import CHANNELS
-from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading
+from contracts.hal import ChannelHealth, Faults, HalContext, Quality, Reading, drive_fault_text
 from contracts.signals import VALVES, check_pose
-from plant_emulator.eha import fault_text as eha_fault_text
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import DEFAULT_EMULATOR, load_emulator, plant_names, resolve_plant
 from plant_emulator.sensors import SensorSample
@@ -120,7 +119,7 @@ class SimHal:
         self.sample, self.truth = emu.step(cmd)
         self._steps += 1
         for a, code in self.emu.drives.faults_seen:  # what a drive reports, as a fault
-            self.faults.add(f"drive {a}: {eha_fault_text(code)}")
+            self.faults.add(f"drive {a}: {drive_fault_text(code)}")
 
     def safe_state(self) -> None:
         """Every valve neutral now (the plant's next tick holds them) and until ``reset()``;

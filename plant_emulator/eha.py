@@ -23,21 +23,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from config import Section
+from contracts.hal import DRIVE_FAULT_CODES
 from plant_emulator import layout as L
 
 LPM = 1.0 / 60000.0
 RPM = 2.0 * math.pi / 60.0
 P_ATM = 1.0e5
 
-# fault codes (E_FAULT): 2 and 3 the kernel latches, the others the drive model below
-FAULTS = {
-    1: "overspeed request",
-    2: "over-torque",
-    3: "DC-link overvoltage",
-    4: "drive fault",
-    5: "load-holding valve failed to open",
-    6: "load-holding valve failed to close",
-}
+# fault codes (E_FAULT), in the words every HAL uses: 2 and 3 the kernel latches, the others
+# the drive model below (7, the command timeout, is the CAN drives' own: can_face)
+FAULTS = {code: text for code, text in DRIVE_FAULT_CODES.items() if 1 <= code <= 6}
 OVERSPEED = 1
 DRIVE_FAULT = 4
 LH_OPEN_FAILED = 5
@@ -214,11 +209,6 @@ def accumulator_energy(pacc: float, values: dict[str, float]) -> float:
         if n > 1.0
         else (p0 * v0 * math.log(v0 / vg) + P_ATM * (vg - v0))
     )
-
-
-def fault_text(code: int) -> str:
-    """A drive fault code as the operator reads it."""
-    return FAULTS.get(code, f"fault code {code}")
 
 
 class Drives:
