@@ -18,7 +18,14 @@ import can
 import cantools
 from crccheck.crc import Crc8SaeJ1850
 
-from contracts.hal import DRIVE_FAULT_CODES, HalError, drive_fault_text  # noqa: F401 (re-exported)
+from contracts.hal import (  # noqa: F401 (DRIVE_FAULT_CODES, drive_fault_text re-exported)
+    DRIVE_FAULT_CODES,
+    DRIVE_SW_FAULT,
+    DRIVE_SW_LH_OPEN,
+    DRIVE_SW_OPERATION_ENABLED,
+    HalError,
+    drive_fault_text,
+)
 from contracts.signals import VALVES
 
 DEFAULT_DBC = Path(__file__).resolve().parent / "crane.dbc"
@@ -161,9 +168,10 @@ CW_OPERATE = CW_SWITCH_ON | CW_ENABLE_VOLTAGE | CW_QUICK_STOP | CW_ENABLE_OPERAT
 CW_SHUTDOWN = CW_ENABLE_VOLTAGE | CW_QUICK_STOP
 CW_SWITCH_ON_CMD = CW_SHUTDOWN | CW_SWITCH_ON
 ENABLE_SEQUENCE = (CW_SHUTDOWN, CW_SWITCH_ON_CMD, CW_OPERATE)
-SW_OPERATION_ENABLED = 1 << 2
-SW_FAULT = 1 << 3
-SW_LH_OPEN = 1 << 8
+# the status word's bits, as contracts/hal.py defines them for every HAL
+SW_OPERATION_ENABLED = DRIVE_SW_OPERATION_ENABLED
+SW_FAULT = DRIVE_SW_FAULT
+SW_LH_OPEN = DRIVE_SW_LH_OPEN
 DRIVE_TIMEOUT = 7
 DRIVE_ACTUATORS = tuple(s.lower() for s in DRIVE_SECTIONS)  # the cylinders that may have one
 NMT_BOOT_UP, NMT_OPERATIONAL = 0, 5

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 
 from control_blocks.base import Block, Param, positive
-from control_blocks.kinematics import CraneGeometry, Unreachable
+from control_blocks.kinematics import CraneGeometry, Linkage, Unreachable
 from control_blocks.neural import MlpNetwork
 from control_blocks.validation import ParameterError
 
@@ -45,6 +45,12 @@ NETWORK_OUTPUTS = ("delta_x", "delta_z")
 
 OK, CLAMPED, UNREACHABLE, NON_FINITE = 0, 1, 2, 3
 FLAG_NAMES = ("ok", "clamped", "unreachable", "non_finite")
+
+
+def knuckle_torque(knuckle: Linkage, area_a: float, x_k: float, p_load: float) -> float:
+    """The knuckle joint's load torque tau_k = p_L A_a dx_k/dtheta_k (Paper F Eq. 52 through
+    the linkage's theta-dagger, Eq. 2.62-2.70), at stroke ``x_k`` (the caller clamps it)."""
+    return p_load * area_a * knuckle.theta_dagger(x_k)
 
 
 class LoadPressure(Block):
@@ -203,11 +209,8 @@ class StaticDeflectionCompensation(Block):
         main, knuckle = g.main, g.knuckle
         try:
             th_m, th_k = main.theta(x_m), knuckle.theta(x_k)
-            tau = (
-                p_load
-                * self.area_a
-                * knuckle.theta_dagger(min(max(x_k_meas, knuckle.x_min), knuckle.x_max))
-            )
+            x_k_held = min(max(x_k_meas, knuckle.x_min), knuckle.x_max)
+            tau = knuckle_torque(knuckle, self.area_a, x_k_held, p_load)
         except ValueError:  # a reference outside the linkage's geometry (acos of > 1)
             out[4] = out[5] = 0.0
             return self._hold(x_m, x_k, UNREACHABLE)
@@ -350,7 +353,7 @@ class LoadScheduledTipFrequency(Block):
         if math.isfinite(x_knuckle) and math.isfinite(p_load):
             xk = min(max(x_knuckle, kn.x_min), kn.x_max)
             try:
-                tau = p_load * self.area_a * kn.theta_dagger(xk)
+                tau = knuckle_torque(kn, self.area_a, xk, p_load)
             except ValueError:
                 tau = math.nan
         if not math.isfinite(tau):

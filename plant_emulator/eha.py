@@ -23,7 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from config import Section
-from contracts.hal import DRIVE_FAULT_CODES
+from contracts.hal import (
+    DRIVE_FAULT_CODES,
+    DRIVE_SW_FAULT,
+    DRIVE_SW_LH_OPEN,
+    DRIVE_SW_OPERATION_ENABLED,
+)
 from plant_emulator import layout as L
 
 LPM = 1.0 / 60000.0
@@ -43,10 +48,10 @@ LH_MONITOR_S = 0.2  # a poppet not where it is commanded after this long is a fa
 # CiA 402 status word bits (object 0x6041) a drive reports
 SW_READY = 1 << 0  # ready to switch on
 SW_SWITCHED_ON = 1 << 1
-SW_OPERATION_ENABLED = 1 << 2
-SW_FAULT = 1 << 3
+SW_OPERATION_ENABLED = DRIVE_SW_OPERATION_ENABLED
+SW_FAULT = DRIVE_SW_FAULT
 SW_VOLTAGE = 1 << 4  # voltage enabled
-SW_LH_OPEN = 1 << 8  # manufacturer-specific: the load-holding poppets report open
+SW_LH_OPEN = DRIVE_SW_LH_OPEN  # manufacturer-specific: the load-holding poppets report open
 SW_TARGET_REACHED = 1 << 10
 SW_LIMIT = 1 << 11  # internal limit active (torque limit)
 

@@ -926,15 +926,6 @@ def _valve_target(y, P, U, c, sb, base, h):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
-    """Advance the state by one fixed step h (see the module docstring for the scheme)."""
-    if _any_eha(P):
-        substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
-    else:
-        substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
-
-
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def substep_valves(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
     """One step of a plant without EHAs: their branches are compiled out."""
     _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, False)
@@ -948,7 +939,8 @@ def substep_eha(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out):
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, any_eha):
-    """The step itself; ``any_eha`` is a constant of each caller."""
+    """Advance the state by one fixed step h (the module docstring gives the scheme);
+    ``any_eha`` is a constant of each caller."""
     dynamics(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out)
     # 1. mechanics: symplectic Euler (damping linearly implicit)
     for i in range(5):

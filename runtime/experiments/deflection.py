@@ -35,7 +35,7 @@ import yaml
 
 from config import CONFIG_DIR, ConfigError
 from control_blocks.deadband import ContinuousDeadbandCompensation
-from control_blocks.deflection import NETWORK_INPUTS, NETWORK_OUTPUTS
+from control_blocks.deflection import NETWORK_INPUTS, NETWORK_OUTPUTS, knuckle_torque
 from control_blocks.neural import MlpNetwork
 
 OUT_DIR = CONFIG_DIR / "deflection"
@@ -64,7 +64,7 @@ def _features(crane, x_m: float, x_k: float, x_t: float, p_a: float, p_b: float)
     g = crane.geometry
     area_ratio = crane.actuators["knuckle"].kff_in / crane.actuators["knuckle"].kff_out
     p_load = p_a - area_ratio * p_b
-    tau = p_load * KNUCKLE_AREA_A * g.knuckle.theta_dagger(x_k)
+    tau = knuckle_torque(g.knuckle, KNUCKLE_AREA_A, x_k, p_load)
     return [g.main.theta(x_m) + g.knuckle.theta(x_k), x_t, tau]
 
 

@@ -21,7 +21,6 @@ import copy
 import dataclasses
 import functools
 import json
-import json as _json
 import math
 import re
 import subprocess
@@ -133,7 +132,7 @@ def emulator_for(plant: Plant | None, mismatch: dict | None = None) -> CraneEmul
     building one (the stiffest-mode search, the kernel from numba's cache) costs about half a
     simulation, and ``reset`` puts a used one back exactly where a new one starts (state,
     valve faults, sensor generator: tests/test_evaluate.py checks the runs are bit-identical)."""
-    key = _json.dumps(
+    key = json.dumps(
         [None if plant is None else [plant.origin, plant.data], mismatch], sort_keys=True
     )
     emu = _emulators.pop(key, None)
