@@ -287,6 +287,67 @@ class DriveOffWatch:
         return out
 
 
+RESET_ACK_S = 0.5
+
+
+class ResetAck:
+    """After an operator reset, whether a device's latched-fault report is believed.
+
+    A device (valve, drive) takes a reset some time after it is sent: until then it goes on
+    reporting the fault it latched, and reports sent before the reset may still sit in a
+    queue. Believing those would latch the cleared fault again (the vcan guest found it,
+    on a slow guest, with status frames sent between the reset and the valve's handling of
+    it). So ``reset(now)`` gives every device whose last report was a fault a wait: its fault
+    report is disregarded until it reports clear (it took the reset: any later fault is new
+    and believed at once), or until it has gone on reporting the fault for ``ack_s`` (it did
+    not take the reset: believed). A report stamped before the reset never counts as the
+    clear. Meanwhile the device is still in its own safe state, which is why the wait is
+    safe. A device that was clear at the reset has nothing to take: its next fault is new. A
+    reset gives no new wait to a device still to take an earlier one, nor to one that did not
+    take the last, until it reports clear: a storm of resets cannot hide a fault for more
+    than ``ack_s``. A fault report stamped before the reset but read after it (queued while
+    the loop stalled) puts its device in the wait too: the reset is what it has to take."""
+
+    def __init__(self, ack_s: float = RESET_ACK_S) -> None:
+        self.ack_ns = round(max(ack_s, 0.0) * 1e9)
+        self._faulted: dict[str, bool] = {}  # each device's last report
+        self._reset_ns: dict[str, int] = {}  # the devices still to take a reset, and its time
+        self._refused: set[str] = set()
+        self._last_reset_ns: int | None = None
+
+    def reset(self, now_ns: int) -> None:
+        self._last_reset_ns = now_ns
+        self._reset_ns = {
+            d: self._reset_ns.get(d, now_ns)
+            for d, faulted in self._faulted.items()
+            if faulted and d not in self._refused
+        }
+
+    def believe(self, device: str, now_ns: int, faulted: bool) -> bool:
+        """Whether a report of ``device`` received at ``now_ns`` latches its fault."""
+        self._faulted[device] = faulted
+        before = self._last_reset_ns is not None and now_ns < self._last_reset_ns
+        if before and faulted and device not in self._refused:  # sent before the reset, read
+            self._reset_ns.setdefault(device, self._last_reset_ns)  # after: it has to take it
+        t = self._reset_ns.get(device)
+        if not faulted:
+            if t is None or now_ns >= t:
+                self._reset_ns.pop(device, None)  # it took the reset
+                self._refused.discard(device)
+            return False
+        if t is None:
+            return True
+        if now_ns - t < self.ack_ns:
+            return False
+        del self._reset_ns[device]  # it kept its fault for ack_s: it did not take the reset
+        self._refused.add(device)
+        return True
+
+    def pending(self) -> list[str]:
+        """The devices still to report clear after the reset."""
+        return list(self._reset_ns)
+
+
 def drive_setpoint(commands: Mapping[str, float], actuator: str) -> tuple[float, bool]:
     """What a chain asks of an EHA drive: (speed share -1..1, open the load-holding poppets).
 

@@ -29,6 +29,10 @@ above ``dc_link_max_v``, a drive that stops reporting or never appears, restarts
 NMT operational, a drive that goes on operating or holds its poppets open once commanded off
 (``DriveOffWatch``), and a drive on the bus that the config does not list. ``safe_state()``
 sends shutdown (power stage off, brake on, poppets shut); ``reset()`` a fault reset.
+
+After ``reset()`` a valve's or drive's latched fault is believed again once it has reported
+clear (any later fault is new) or has gone on reporting the fault for ``reset_ack_s``
+(``ResetAck``): it takes the reset some frames after it was sent.
 """
 
 from __future__ import annotations
@@ -66,12 +70,14 @@ from contracts.can_frames import (
 )
 from contracts.hal import (
     DRIVE_SW_FAULT,
+    RESET_ACK_S,
     ChannelHealth,
     DriveOffWatch,
     Faults,
     HalContext,
     Quality,
     Reading,
+    ResetAck,
     drive_faults,
     drive_setpoint,
 )
@@ -117,6 +123,7 @@ class CanHal:
         log: str | None = None,
         drives: DriveOptions | None = None,
         frame_clock: Callable[[], float] | None = None,
+        reset_ack_s: float = RESET_ACK_S,
     ) -> None:
         """``frame_clock``: the clock of the frames' timestamps (default ``time.time`` with
         the default ``clock``; with an injected ``clock`` and none, frames are stamped at the
@@ -175,11 +182,11 @@ class CanHal:
         self._disabled = False
         self._opened_ns = clock()
         self._opened_wall = frame_clock() if frame_clock is not None else 0.0
-        # after a reset, a valve's or drive's latched fault is believed again only from frames
-        # received (by their own stamp) after it: one received earlier was sent before the
-        # reset and sat in the socket while the loop was stalled; drained now, it would latch
-        # the cleared fault again (the vcan guest's frozen-runtime scenario found it)
-        self._fault_reports_from_ns = 0
+        # after a reset, a valve's or drive's latched fault is believed again once it reported
+        # clear or kept the fault for reset_ack_s: frames sent before it took the reset (queued
+        # while the loop was stalled, or sent before it handled the reset) would latch the
+        # cleared fault again (the vcan guest's frozen-runtime scenario found both)
+        self._ack = ResetAck(reset_ack_s)
 
     # ---- receive ----
     def _fault(self, text: str) -> None:
@@ -246,7 +253,7 @@ class CanHal:
             self._status_rx_ns[valve] = now
             state = int(sig["State"])
             self.valve_state[valve] = VALVE_STATE[state]
-            if state == 1 and now >= self._fault_reports_from_ns:
+            if self._ack.believe(valve, now, faulted=state == 1):
                 code = int(sig["FaultCode"])
                 self._fault(f"valve {valve} reports a fault: {FAULT_CODES.get(code, code)}")
         for ch in self._by_message.get(name, ()):
@@ -278,13 +285,13 @@ class CanHal:
         h = self._health[f"drive_{a}"]
         h.received += 1
         h.last_rx_ns = now
-        stale = now < self._fault_reports_from_ns  # its latched fault predates the reset
         if name.startswith("DriveStatus2_"):
             d.dc_link_v = float(sig["DcLinkVoltage"])
             d.fault_code = int(sig["FaultCode"])
             d.load_holding = int(sig["LoadHolding"])
             d.status2_rx_ns = now
-            code = 0 if stale else d.fault_code  # the HAL's own DC-link check counts anyway
+            # the HAL's own DC-link check counts whatever the reset
+            code = d.fault_code if self._ack.believe(f"{a} code", now, d.fault_code != 0) else 0
             for why in drive_faults(a, None, code, d.dc_link_v, self.drive_opts.dc_link_max_v):
                 self._fault(why)
             period = self._drive_periods[1]
@@ -294,7 +301,8 @@ class CanHal:
             d.speed_rpm = float(sig["ActualVelocity"])
             d.torque_nm = float(sig["Torque"])
             d.status_rx_ns = now
-            for why in drive_faults(a, status_word=sw & ~DRIVE_SW_FAULT if stale else sw):
+            latched = self._ack.believe(f"{a} word", now, bool(sw & DRIVE_SW_FAULT))
+            for why in drive_faults(a, status_word=sw if latched else sw & ~DRIVE_SW_FAULT):
                 self._fault(why)
             off = self._off.report(
                 a, self._drive_periods[0], bool(sw & SW_OPERATION_ENABLED), bool(sw & SW_LH_OPEN)
@@ -416,7 +424,7 @@ class CanHal:
         """Clear latched HAL faults, the valves' latched faults (ValveReset to all) and the
         drives' (a fault reset, CiA 402 bit 7; the next writes walk the enable sequence)."""
         self.faults.clear()
-        self._fault_reports_from_ns = self.clock()
+        self._ack.reset(self.clock())
         self.error_frames = 0
         self._tx_failing = 0
         self._disabled = False
@@ -467,6 +475,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
             "stale_periods",
             "max_error_frames",
             "tx_fail_ticks",
+            "reset_ack_s",
             "log",
             *DRIVE_KEYS,
         )
@@ -489,6 +498,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
     max_err = c.integer("max_error_frames", 1, lo=1)
     tx_fail = c.integer("tx_fail_ticks", 3, lo=1)
     log = c.string("log", None) if c.has("log") else None
+    reset_ack = c.number("reset_ack_s", RESET_ACK_S, lo=0.0)
     drives = drive_options(c)
     try:
         bus = open_bus(interface, channel, **options)
@@ -502,6 +512,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
         tx_fail_ticks=tx_fail,
         log=log,
         drives=drives,
+        reset_ack_s=reset_ack,
     )
 
 

@@ -20,7 +20,11 @@ chain's outputs as the sim HAL reads them; their speed set-point is the valve sl
 message must carry every listed drive's report and no other; a fault code, the status word's
 fault bit, a DC-link voltage above ``dc_link_max_v``, or a drive that goes on operating or
 holds its poppets open once commanded off (``DriveOffWatch``, each message one tick of its
-reports) is a fault (the same words as on CAN).
+reports) is a fault (the same words as on CAN). After ``reset()`` a drive's latched fault is
+believed again once it has reported clear or has kept the fault for ``reset_ack_s``
+(``ResetAck``): in real time the first messages after a reset were sampled before the node
+took it. In lockstep the reply to the step that carries the reset is the node's answer to
+it, so there is no wait (``reset_ack_s`` 0).
 
 A sensor message or step reply longer than ``MAX_MESSAGE_BYTES`` is rejected unread (reason
 ``too_large``): a real one is about 2 KB, and a peer's 50 MB one would cost the loop tens of
@@ -49,8 +53,10 @@ from contracts.emulator import (
     error_text,
 )
 from contracts.hal import (
+    DRIVE_SW_FAULT,
     DRIVE_SW_LH_OPEN,
     DRIVE_SW_OPERATION_ENABLED,
+    RESET_ACK_S,
     ChannelHealth,
     DriveOffWatch,
     Faults,
@@ -58,6 +64,7 @@ from contracts.hal import (
     HalError,
     Quality,
     Reading,
+    ResetAck,
     drive_faults,
     drive_setpoint,
     plausible_ranges,
@@ -86,9 +93,11 @@ class ZenohHal:
         zenoh_extra: dict | None = None,
         ranges: Mapping[str, tuple[float, float]] | None = None,
         drives: DriveOptions | None = None,
+        reset_ack_s: float | None = None,
     ) -> None:
         """``ranges``: channel -> (lo, hi) accepted; default from the default crane file;
-        ``drives``: the crane's EHA drives (none: a valve-controlled crane)."""
+        ``drives``: the crane's EHA drives (none: a valve-controlled crane); ``reset_ack_s``:
+        default ``RESET_ACK_S`` in real time, 0 in lockstep."""
         import zenoh
 
         if ranges is None:
@@ -125,6 +134,9 @@ class ZenohHal:
             self._health[f"drive_{a}"] = ChannelHealth(period_s=period_s)
         self._fault_reset = False  # the next command carries a fault reset to every drive
         self._off = DriveOffWatch()  # a drive that goes on operating once commanded off
+        if reset_ack_s is None:
+            reset_ack_s = 0.0 if lockstep else RESET_ACK_S
+        self._ack = ResetAck(reset_ack_s)
         self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
         deadline = time.monotonic() + connect_timeout_s
         while not list(self.session.liveliness().get(f"{self._base}/alive", timeout=0.5)):
@@ -217,9 +229,10 @@ class ZenohHal:
             h = self._health[f"drive_{a}"]
             h.received += 1
             h.last_rx_ns = now
-            for why in drive_faults(
-                a, st.status_word, st.fault, st.dc_link_v, self.drive_opts.dc_link_max_v
-            ):
+            sw, code = st.status_word, st.fault
+            if not self._ack.believe(a, now, bool(code or sw & DRIVE_SW_FAULT)):
+                sw, code = sw & ~DRIVE_SW_FAULT, 0  # sampled before the drive took the reset
+            for why in drive_faults(a, sw, code, st.dc_link_v, self.drive_opts.dc_link_max_v):
                 self.faults.add(why)
             for why in self._off.report(
                 a,
@@ -317,6 +330,7 @@ class ZenohHal:
         self.faults.clear()
         self._disabled = False
         self._fault_reset = bool(self.drive_state)
+        self._ack.reset(time.monotonic_ns())
         self._last_seq = -1  # a restarted emulator counts from 1 again
 
     def health(self) -> dict[str, ChannelHealth]:
@@ -338,7 +352,15 @@ def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
     """The ``zenoh`` backend from the run config's ``hal:`` section (registered by name)."""
     z = sec.section("zenoh")
     z.reject_unknown(
-        ("connect", "listen", "lockstep", "stale_periods", "connect_timeout_s", *DRIVE_KEYS)
+        (
+            "connect",
+            "listen",
+            "lockstep",
+            "stale_periods",
+            "connect_timeout_s",
+            "reset_ack_s",
+            *DRIVE_KEYS,
+        )
     )
     connect, listen = endpoints(z, "connect"), endpoints(z, "listen")
     if not connect and not listen:
@@ -354,4 +376,5 @@ def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
         zenoh_extra=for_opener(ctx.zenoh_extra) if ctx.zenoh_extra else None,
         ranges=plausible_ranges(ctx.crane) if ctx.crane is not None else None,
         drives=drive_options(z),
+        reset_ack_s=z.number("reset_ack_s", lo=0.0) if z.has("reset_ack_s") else None,
     )

@@ -12,6 +12,7 @@ import itertools
 import json
 import math
 import random
+import time
 
 import can
 import pytest
@@ -26,7 +27,7 @@ from contracts.can_frames import (
     MessageMap,
     checksum,
 )
-from contracts.hal import DRIVE_OFF_GRACE_S
+from contracts.hal import DRIVE_OFF_GRACE_S, RESET_ACK_S, ResetAck
 from io_drivers.can_hal import CanHal
 from io_drivers.factory import DriveOptions, drive_options
 
@@ -194,17 +195,20 @@ def test_e_stop_during_the_enable_sequence_shuts_the_drives_down_at_once(bench):
 
 def test_a_reset_storm_with_a_faulted_drive_never_raises_and_the_fault_stays(bench):
     """Reset after reset (the operator's finger on the button) while the main drive keeps
-    reporting a fault: every read faults again, the e-stop works between and after."""
+    reporting a fault: the first reset waits ``RESET_ACK_S`` for the drive to take it, and
+    from then every read faults again (a drive that did not take a reset gets no wait on the
+    next); the e-stop works between and after."""
     for _ in range(5):
         bench.tick({"main": 0.3})
-    for i in range(60):
+    wait = round(RESET_ACK_S / 0.01) + 1
+    for i in range(wait + 62):  # not ending on an e-stop: the last resets are looked at below
         bench.hal.reset()
         if i % 3 == 0:
             bench.hal.reset()  # twice, no write between
-        r = bench.tick({"main": 0.3}, status2={"FaultCode": 4} if i % 2 == 0 else None)
+        r = bench.tick({"main": 0.3}, status2={"FaultCode": 4})
         assert r is not None
-        if i % 2 == 0:
-            assert "drive main: drive fault" in bench.hal.faults
+        if i >= wait and bench.t // TICK_NS % 2 == 0:  # a tick with a DriveStatus2
+            assert "drive main: drive fault" in bench.hal.faults, i
         if i % 5 == 0:
             bench.hal.safe_state()
             assert_safe(bench)
@@ -283,32 +287,124 @@ def test_a_frame_drained_late_keeps_its_real_age():
         raw.shutdown()
 
 
+def _valve_status(raw: can.BusABC, clocks: _Clocks, state: int, counter: int) -> None:
+    m = MM.encode("ValveStatus_Main", {"ActualSpool": 0.0, "State": state, "FaultCode": 1}, counter)
+    m.timestamp = clocks.wall
+    raw.send(m)
+
+
 def test_a_valve_fault_sent_before_a_reset_and_drained_after_it_does_not_latch_again():
     """Found by the vcan guest's frozen-runtime scenario: the valves' command-timeout status
     frames queued in the socket while the runtime was stopped were drained after the
-    operator's reset and latched the cleared fault again (path B refused). A fault report is
-    believed again from frames received after the reset; one received after it latches."""
+    operator's reset and latched the cleared fault again (path B refused)."""
     clocks = _Clocks()
     hal, hal_bus, raw = _stamped_bench(clocks)
     try:
         clocks.advance(1.0)
-        old = MM.encode("ValveStatus_Main", {"ActualSpool": 0.0, "State": 1, "FaultCode": 1}, 0)
-        old.timestamp = clocks.wall  # the valve's fault, received before the reset...
-        raw.send(old)
+        _valve_status(raw, clocks, 1, 0)  # the valve's fault, received before the reset...
         clocks.advance(0.005)
         hal.reset()  # ...which the operator sends before the loop drained it
         clocks.advance(0.005)
         hal.read()
         assert not any("valve main" in f for f in hal.faults)
-        new = MM.encode("ValveStatus_Main", {"ActualSpool": 0.0, "State": 1, "FaultCode": 1}, 1)
-        new.timestamp = clocks.wall  # the fault persists after the reset: believed
-        raw.send(new)
-        clocks.advance(0.005)
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()
+
+
+def test_a_valve_fault_sent_after_the_reset_but_before_the_valve_took_it_does_not_latch():
+    """Found by the vcan guest on a slow (non-KVM) guest in CI: the valve sent its periodic
+    status, still latched, after the reset frame went out but before it handled it; the frame
+    was received after the reset by its own stamp and latched the cleared fault again."""
+    clocks = _Clocks()
+    hal, hal_bus, raw = _stamped_bench(clocks)
+    try:
+        clocks.advance(1.0)
+        _valve_status(raw, clocks, 1, 0)  # latched: the runtime faults, the operator resets
+        hal.read()
+        assert "valve main reports a fault: command timeout" in hal.faults
+        hal.reset()
+        for k in range(1, 21):  # 200 ms of the valve still reporting its latched fault
+            clocks.advance(0.010)
+            _valve_status(raw, clocks, 1, k)
+            hal.read()
+        assert not any("valve main" in f for f in hal.faults)
+        clocks.advance(0.010)
+        _valve_status(raw, clocks, 2, 21)  # it took the reset (operational)
+        hal.read()
+        clocks.advance(0.010)
+        _valve_status(raw, clocks, 1, 22)  # a new fault: believed at once
         hal.read()
         assert "valve main reports a fault: command timeout" in hal.faults
     finally:
         hal_bus.shutdown()
         raw.shutdown()
+
+
+def test_a_valve_that_keeps_its_fault_after_a_reset_latches_it_again_after_reset_ack_s():
+    clocks = _Clocks()
+    hal, hal_bus, raw = _stamped_bench(clocks)
+    try:
+        clocks.advance(1.0)
+        _valve_status(raw, clocks, 1, 0)
+        hal.read()
+        hal.reset()
+        k = 1
+        while clocks.wall - 1_700_000_001.0 < RESET_ACK_S - 0.02:
+            clocks.advance(0.010)
+            _valve_status(raw, clocks, 1, k)
+            k += 1
+            hal.read()
+            assert not any("valve main" in f for f in hal.faults)
+        for _ in range(4):
+            clocks.advance(0.010)
+            _valve_status(raw, clocks, 1, k)
+            k += 1
+            hal.read()
+        assert "valve main reports a fault: command timeout" in hal.faults
+    finally:
+        hal_bus.shutdown()
+        raw.shutdown()
+
+
+def test_reset_ack_counts_a_clear_only_from_reports_after_the_reset():
+    ack = ResetAck(0.5)
+    assert ack.believe("main", 500, faulted=True)  # latched before the reset
+    ack.reset(1_000)
+    assert not ack.believe("main", 999, faulted=False)  # stamped before: not the clear
+    assert not ack.believe("main", 2_000, faulted=True)  # still to take the reset
+    assert ack.pending() == ["main"]
+    ack.reset(2_500)  # a second reset: no new wait for one still to take the first
+    assert ack.believe("main", 1_000 + ack.ack_ns, faulted=True)
+    ack.reset(2_600)
+    assert not ack.believe("main", 3_000, faulted=False)  # the clear
+    assert ack.pending() == []
+    assert ack.believe("main", 4_000, faulted=True)  # a new fault
+    assert ack.believe("slew", 5_000, faulted=True)  # unseen at the reset: a new fault
+    assert not ack.believe("knuckle", 2_000, faulted=True)  # sent before the reset, read after
+    assert ack.pending() == ["knuckle"]
+
+
+def test_reset_ack_waits_only_for_devices_that_reported_a_fault_before_the_reset():
+    ack = ResetAck(0.5)
+    ack.believe("main", 0, faulted=False)
+    ack.reset(1_000)
+    assert ack.pending() == []
+    assert ack.believe("main", 2_000, faulted=True)  # clear at the reset: a new fault
+
+
+def test_reset_ack_gives_no_wait_to_a_device_that_did_not_take_the_last_reset():
+    ack = ResetAck(0.5)
+    ack.believe("main", 0, faulted=True)
+    ack.reset(0)
+    assert not ack.believe("main", 100_000_000, faulted=True)
+    assert ack.believe("main", 500_000_000, faulted=True)  # kept it for ack_s: refused
+    ack.reset(600_000_000)
+    assert ack.believe("main", 610_000_000, faulted=True)  # no second wait
+    assert not ack.believe("main", 620_000_000, faulted=False)  # it took this one
+    ack.believe("main", 630_000_000, faulted=True)
+    ack.reset(700_000_000)
+    assert not ack.believe("main", 710_000_000, faulted=True)  # a wait again
 
 
 @pytest.mark.parametrize(
@@ -541,6 +637,36 @@ def test_zenoh_a_drive_that_operates_while_commanded_off_is_a_fault(zhal):
     assert "drive main operates although commanded off" in hal.faults
     assert "drive main: load-holding poppets open, commanded shut" in hal.faults
     assert not any("knuckle" in f for f in hal.faults)
+    hal.reset()
+
+
+def test_zenoh_the_first_reset_of_a_drive_fault_is_not_refused_by_samples_taken_before_it(zhal):
+    """Known defect: in real time the messages after a reset were sampled before the node
+    took it; the first of them latched the cleared drive fault again, so the first reset of
+    a drive fault was always refused. Now a drive's fault is believed again once it reported
+    clear, or kept it for RESET_ACK_S."""
+    hal = zhal
+    faulted = {"main": {**_GOOD_DRIVE, "fault": 4, "status_word": 0x08}, "knuckle": _GOOD_DRIVE}
+    clear = {"main": _GOOD_DRIVE, "knuckle": _GOOD_DRIVE}
+    t = time.monotonic_ns()
+    assert hal._take(_zmsg(hal, faulted), t)
+    assert "drive main: drive fault" in hal.faults
+    hal.reset()
+    t0 = time.monotonic_ns()
+    for k in range(1, 5):  # sampled before the node took the reset
+        assert hal._take(_zmsg(hal, faulted), t0 + k * 10_000_000)
+    assert not hal.faults, list(hal.faults)
+    assert hal._take(_zmsg(hal, clear), t0 + 50_000_000)  # it took it
+    assert hal._take(_zmsg(hal, faulted), t0 + 60_000_000)  # a new fault: at once
+    assert "drive main: drive fault" in hal.faults
+    hal.reset()
+    t1 = time.monotonic_ns()
+    wait = round(RESET_ACK_S * 1e9)
+    assert hal._take(_zmsg(hal, faulted), t1 + wait // 2)
+    assert not hal.faults
+    assert hal._take(_zmsg(hal, faulted), t1 + wait)  # kept it: the reset did not take
+    assert "drive main: drive fault" in hal.faults
+    assert hal._take(_zmsg(hal, clear), t1 + wait + 10_000_000)
     hal.reset()
 
 
