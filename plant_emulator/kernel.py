@@ -847,43 +847,42 @@ def chamber_flows_of(y, P, U, wk, out, any_eha):
         sb = S_CYL + c * CYL_STRIDE
         wk[W_PC_TARGET + c] = ps
         wk[W_QFED + c] = 0.0
-        is_eha = any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5
-        op, direction = _opening(y[sb + C_SPOOL], P, base)
-        if is_eha:  # no valve section: its flows are the EHA's, below
-            direction = 0
-        qmax = P[base + K_QMAX]
-        mode = P[base + K_CBV_MODE]
-        for side in range(2):
-            p = y[sb + (C_PA if side == 0 else C_PB)]
-            fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
-            drained = (direction > 0 and side == 1) or (direction < 0 and side == 0)
-            q = 0.0
-            dq = 0.0
-            if fed:  # pump -> compensator -> spool -> CBV check valve -> chamber
-                if comp_lag:
-                    wk[W_PC_TARGET + c] = min(ps, p + p_set)
-                    frac, dfrac = _open_orifice(min(y[sb + C_PC], ps) - p, p_set, dp_lam)
-                else:
-                    frac, dfrac = _comp(ps - p, p_set, dp_lam)
-                flow = share * qmax * _spool_flow(op, direction, P, base)
-                q = flow * frac
-                dq = -flow * dfrac
-                pump_flow += q
-                wk[W_QFED + c] += q
-            elif drained:  # chamber -> CBV poppet (piloted) -> spool meter-out -> tank
-                k1 = P[base + (K_MO_A if side == 0 else K_MO_B)] * op
-                has_cbv = (side == 0 and mode > 0.5) or (side == 1 and mode > 1.5)
-                if has_cbv and p > p_tank:
-                    k_eff = _series(k1, y[sb + (C_CBVA if side == 0 else C_CBVB)] * k_cbv_full)
-                else:
-                    k_eff = k1
-                q_out, dq_out = orifice(p - p_tank, k_eff, dp_lam)
-                q = -q_out
-                dq = -dq_out
-            wk[W_FLOWS + 2 * c + side] = q
-            wk[W_FLOWS + 8 + 2 * c + side] = dq
-        if is_eha:
+        if any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5:
+            # no valve section: the chamber flows are the EHA's alone
             eha_flows(y, P, wk, c, W_FLOWS, W_EHA)
+        else:
+            op, direction = _opening(y[sb + C_SPOOL], P, base)
+            qmax = P[base + K_QMAX]
+            mode = P[base + K_CBV_MODE]
+            for side in range(2):
+                p = y[sb + (C_PA if side == 0 else C_PB)]
+                fed = (direction > 0 and side == 0) or (direction < 0 and side == 1)
+                drained = (direction > 0 and side == 1) or (direction < 0 and side == 0)
+                q = 0.0
+                dq = 0.0
+                if fed:  # pump -> compensator -> spool -> CBV check valve -> chamber
+                    if comp_lag:
+                        wk[W_PC_TARGET + c] = min(ps, p + p_set)
+                        frac, dfrac = _open_orifice(min(y[sb + C_PC], ps) - p, p_set, dp_lam)
+                    else:
+                        frac, dfrac = _comp(ps - p, p_set, dp_lam)
+                    flow = share * qmax * _spool_flow(op, direction, P, base)
+                    q = flow * frac
+                    dq = -flow * dfrac
+                    pump_flow += q
+                    wk[W_QFED + c] += q
+                elif drained:  # chamber -> CBV poppet (piloted) -> spool meter-out -> tank
+                    k1 = P[base + (K_MO_A if side == 0 else K_MO_B)] * op
+                    has_cbv = (side == 0 and mode > 0.5) or (side == 1 and mode > 1.5)
+                    if has_cbv and p > p_tank:
+                        k_eff = _series(k1, y[sb + (C_CBVA if side == 0 else C_CBVB)] * k_cbv_full)
+                    else:
+                        k_eff = k1
+                    q_out, dq_out = orifice(p - p_tank, k_eff, dp_lam)
+                    q = -q_out
+                    dq = -dq_out
+                wk[W_FLOWS + 2 * c + side] = q
+                wk[W_FLOWS + 8 + 2 * c + side] = dq
         # leakage across the piston seal, laminar (a -> b)
         leak = P[base + K_LEAK]
         if leak > 0.0:
