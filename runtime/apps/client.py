@@ -7,6 +7,13 @@ The session is in Zenoh's client mode: an operator tool is a leaf, and client mo
 that a router routes for (a peer behind a router sees nothing on zenoh 1.10) while a runtime,
 a peer, serves it directly just the same.
 
+Every query goes to every runtime that answers on the crane's keys (target ALL, replies not
+consolidated): two runtimes started with the same crane id behind one router would otherwise
+each get some of the commands, and an e-stop could reach the wrong one. The e-stop goes to
+all of them and says how many took it; a status from more than one is an error naming the
+duplicate; any other command is refused when a status query to all, just before it, finds
+more than one runtime.
+
 Exit codes: 0 done, 1 refused, no runtime answering or the session not accepted, 2 bad usage
 (a malformed endpoint, an unreadable password file). ``--json`` prints the
 reply as JSON (for scripts). The endpoint comes from ``--connect`` or CRANE_ZENOH_CONNECT
@@ -126,12 +133,30 @@ class Client:
             if time.monotonic() > deadline:
                 return False
 
+    def _query(self, selector: str, args: dict | None) -> list:
+        import zenoh
+
+        return list(
+            self.session.get(
+                selector,
+                payload=json.dumps(args or {}),
+                timeout=QUERY_TIMEOUT_S,
+                target=zenoh.QueryTarget.ALL,  # every runtime on these keys, not one of them
+                consolidation=zenoh.ConsolidationMode.NONE,
+            )
+        )
+
+    def runtimes_answering(self, crane_id: str | None = None) -> int:
+        """How many runtimes answer a status query as ``crane_id`` now."""
+        return len(self._query(f"{key(crane_id or self.crane_id, 'runtime')}/status", None))
+
     def request(
         self, name: str, args: dict | None = None, crane_id: str | None = None
     ) -> tuple[bool, dict]:
         """(ok, reply); ok False with an 'error' when refused or nobody answers. ``crane_id``:
         another crane than the client's own (through a router)."""
-        base = key(crane_id or self.crane_id, "runtime")
+        cid = crane_id or self.crane_id
+        base = key(cid, "runtime")
         if base not in self._checked:
             if not self._joined():
                 return False, {"error": join_error(self.connect), "no_runtime": True}
@@ -142,11 +167,16 @@ class Client:
                     "no_runtime": True,
                 }
             self._checked.add(base)
-        replies = list(
-            self.session.get(
-                f"{base}/{name}", payload=json.dumps(args or {}), timeout=QUERY_TIMEOUT_S
-            )
-        )
+        # a command that changes what the crane does goes to one runtime only: asked first
+        n = 1 if name in ("estop", "status") else self.runtimes_answering(cid)
+        if n > 1:
+            return False, {
+                "error": f"{n} runtimes answer as crane {cid} (the same "
+                f"crane id twice): {name} refused; only an e-stop is sent to both. Stop one "
+                "or give it its own crane_id",
+                "duplicate": True,
+            }
+        replies = self._query(f"{base}/{name}", args)
         if not replies:
             return False, {
                 "error": f"the runtime on {base} did not answer {name!r}: refused by its access "
@@ -154,16 +184,35 @@ class Client:
                 f"{QUERY_TIMEOUT_S:g} s",
                 "no_answer": True,
             }
-        r = replies[0]
-        if r.ok is not None:
-            return True, json.loads(r.ok.payload.to_bytes())
-        try:
-            return False, json.loads(r.err.payload.to_bytes())
-        except ValueError:
-            return False, {"error": r.err.payload.to_string()}
+        answers = [_answer(r) for r in replies]
+        if len(answers) == 1:
+            return answers[0]
+        # an e-stop: every runtime must have taken it; a status: not one crane's, an error
+        ok = name == "estop" and all(a[0] for a in answers)
+        first = next((a[1] for a in answers if not a[0]), answers[0][1])
+        note = f"{len(answers)} runtimes answer as crane {cid} (the same crane id twice)"
+        if name == "estop":
+            taken = sum(a[0] for a in answers)
+            note += f"; {taken} of {len(answers)} took the e-stop"
+        key_ = "message" if ok else "error"
+        text = f"{first[key_]} ({note})" if first.get(key_) else note
+        return ok, {**first, key_: text, "duplicate": True}
 
     def close(self) -> None:
         self.session.close()
+
+
+def _answer(r) -> tuple[bool, dict]:
+    """(ok, the reply's JSON object) of one Zenoh reply; anything else is an error."""
+    raw = r.ok.payload if r.ok is not None else r.err.payload
+    try:
+        body = json.loads(raw.to_bytes())
+    except ValueError:
+        body = None
+    if not isinstance(body, dict):
+        text = raw.to_string()[:200] if r.ok is None else "the runtime's reply is not a JSON object"
+        return False, {"error": text}
+    return r.ok is not None, body
 
 
 ALL = ("status", "estop", "reset")  # the commands that take --all
