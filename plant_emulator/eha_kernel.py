@@ -26,8 +26,12 @@ link.
   poppets close: the poppets are supplied through the drive's brake output, so a drive fault
   closes them in the same sub-step (assumption: how a servo drive switches a holding brake).
 
-Numerics as the kernel's: exact or backward-Euler lags for the valves, the line and
-accumulator pressures linearly implicit in their own flows.
+Numerics as the kernel's: exact or backward-Euler lags for the valves; the pressures the
+kernel's linearly implicit Euler step, p+ = p + h (beta/V) (Q(p) - A v+) per volume, taken
+with the full Jacobian of the flows between connected volumes: each EHA's two chambers, two
+lines and accumulator in one solve (C/h - dQ/dp) dp = Q(p) - A v+ (C = V/beta, the
+accumulator's dV/dp), every linearised flow leaving one volume and entering the other, so the
+closed circuit keeps its oil (to the gas law's curvature within a step).
 """
 
 from __future__ import annotations
@@ -110,9 +114,14 @@ W_FRICTION_SMOOTH = 1.0  # rad/s: the motor's friction torque is smoothed over t
 # fault codes the kernel latches (the drive model in plant_emulator.eha adds its own)
 FAULT_OVER_TORQUE = 2
 FAULT_OVERVOLTAGE = 3
-# work slots per EHA (offset W_EHA + 8 c in the kernel's work array)
+# work slots per EHA (offset W_EHA + X_STRIDE c in the kernel's work array): net flows into
+# line 1, line 2 and the accumulator with their derivatives by their own pressure, the valve
+# loss, and the derivatives of each flow between two volumes by its pressure drop: poppets
+# (line 1 -> a, line 2 -> b), POCV + check valve (accumulator -> line 1, -> line 2), relief
+# valves (a, b, line 1, line 2 -> accumulator)
 X_Q1, X_DQ1, X_Q2, X_DQ2, X_QACC, X_DQACC, X_VALVE_LOSS = 0, 1, 2, 3, 4, 5, 6
-X_STRIDE = 8
+X_GA, X_GB, X_G1, X_G2, X_RA, X_RB, X_R1, X_R2 = 7, 8, 9, 10, 11, 12, 13, 14
+X_STRIDE = 16
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
@@ -271,21 +280,25 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
     dqa -= d
     qacc += q
     loss += lost
+    wk[x + X_RA] = d
     q, d, lost = _relief(pb, p_rv, k_rv, pacc)
     qb_in -= q
     dqb -= d
     qacc += q
     loss += lost
+    wk[x + X_RB] = d
     q, d, lost = _relief(p1, p_rv, k_rv, pacc)
     q1 -= q
     dq1 -= d
     qacc += q
     loss += lost
+    wk[x + X_R1] = d
     q, d, lost = _relief(p2, p_rv, k_rv, pacc)
     q2 -= q
     dq2 -= d
     qacc += q
     loss += lost
+    wk[x + X_R2] = d
     # POCVs (both ways once piloted open) and check valves (accumulator -> line only)
     k_cv = P[e + H_K_CV]
     cv_crack = P[e + H_CV_CRACK]
@@ -298,6 +311,7 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
             q += qc
             d += dc
         loss += q * (pacc - pj)
+        wk[x + X_G1 + j] = d
         if j == 0:
             q1 += q
             dq1 -= d
@@ -306,6 +320,8 @@ def eha_flows(y, P, wk, c, w_flows, w_eha):
             dq2 -= d
         qacc -= q
         dqacc -= d
+    wk[x + X_GA] = d_a
+    wk[x + X_GB] = d_b
     wk[w_flows + 2 * c] = qa_in
     wk[w_flows + 8 + 2 * c] = dqa
     wk[w_flows + 2 * c + 1] = qb_in
@@ -329,19 +345,77 @@ def accumulator_capacity(pacc, P, e):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def eha_pressures(y, P, wk, c, h, w_eha):
-    """Line and accumulator pressures after a step h, linearly implicit in their own flows."""
+def eha_pressures(y, P, wk, c, h, w_eha, fa, ga, gb, rate_a, rate_b, k_leak):
+    """Chamber, line and accumulator pressures of cylinder c's EHA after a step h, in one
+    linearly implicit solve (C/h - dQ/dp) dp = Q(p) - A v+ over the five connected volumes.
+
+    wk[fa], wk[fa + 1]: the chamber flows, wk[fa + 8], wk[fa + 9] their derivatives (seal
+    leakage k_leak a -> b included); ga, gb = h beta / V of the chambers; rate_a, rate_b = the
+    rates A v+ the piston takes up. Each flow between two volumes enters both rows with its
+    derivative, so the solve moves the same oil out of one volume as into the other. The
+    matrix is column diagonally dominant (the capacities on the diagonal, every flow's
+    derivative once positive on its source's diagonal and once negative below or above it),
+    so the elimination below needs no pivoting: the chambers first (a 2x2 block), then the
+    accumulator, then the two lines.
+    """
     e = P_EHA + c * PEHA_STRIDE
     s = S_EHA + c * EHA_STRIDE
+    sb = S_CYL + c * CYL_STRIDE
     x = w_eha + c * X_STRIDE
     g = h * P[P_BETA] / P[e + H_V_LINE]
+    gacc = h / accumulator_capacity(y[s + E_PACC], P, e)
+    leak = P[e + H_PUMP_LEAK]
+    d_a, d_b = wk[x + X_GA], wk[x + X_GB]  # poppets
+    d_1, d_2 = wk[x + X_G1], wk[x + X_G2]  # POCV + check valve, accumulator -> line
+    r_a, r_b = wk[x + X_RA], wk[x + X_RB]  # relief valves -> accumulator
+    e_1 = wk[x + X_R1] + d_1  # what line 1's pressure does to the accumulator's inflow
+    e_2 = wk[x + X_R2] + d_2
+    # rows: (C/h - dQ/dp) dp = F; chambers a, b
+    a_aa = 1.0 / ga - wk[fa + 8]
+    a_bb = 1.0 / gb - wk[fa + 9]
+    f_a = wk[fa] - rate_a
+    f_b = wk[fa + 1] - rate_b
+    # the chambers from the lines: dp_a = a0 + a1 dp_1 + a2 dp_2 (b alike)
+    det = a_aa * a_bb - k_leak * k_leak
+    a0 = (a_bb * f_a + k_leak * f_b) / det
+    a1 = a_bb * d_a / det
+    a2 = k_leak * d_b / det
+    b0 = (k_leak * f_a + a_aa * f_b) / det
+    b1 = k_leak * d_a / det
+    b2 = a_aa * d_b / det
+    # lines 1, 2 and the accumulator with the chambers substituted
+    m11 = 1.0 / g - wk[x + X_DQ1] - d_a * a1
+    m12 = -leak - d_a * a2
+    f_1 = wk[x + X_Q1] + d_a * a0
+    m21 = -leak - d_b * b1
+    m22 = 1.0 / g - wk[x + X_DQ2] - d_b * b2
+    f_2 = wk[x + X_Q2] + d_b * b0
+    m31 = -e_1 - r_a * a1 - r_b * b1
+    m32 = -e_2 - r_a * a2 - r_b * b2
+    m33 = 1.0 / gacc - wk[x + X_DQACC]
+    f_3 = wk[x + X_QACC] + r_a * a0 + r_b * b0
+    # the accumulator: dp_acc = (f_3 - m31 dp_1 - m32 dp_2) / m33; then the lines (2x2)
+    k1 = d_1 / m33
+    k2 = d_2 / m33
+    n11 = m11 + k1 * m31
+    n12 = m12 + k1 * m32
+    g_1 = f_1 + k1 * f_3
+    n21 = m21 + k2 * m31
+    n22 = m22 + k2 * m32
+    g_2 = f_2 + k2 * f_3
+    det = n11 * n22 - n12 * n21
+    dp1 = (n22 * g_1 - n12 * g_2) / det
+    dp2 = (n11 * g_2 - n21 * g_1) / det
+    dpacc = (f_3 - m31 * dp1 - m32 * dp2) / m33
     p_min = P[P_P_MIN]
-    p1 = y[s + E_P1] + g * wk[x + X_Q1] / (1.0 - g * wk[x + X_DQ1])
-    p2 = y[s + E_P2] + g * wk[x + X_Q2] / (1.0 - g * wk[x + X_DQ2])
+    pa = y[sb + C_PA] + a0 + a1 * dp1 + a2 * dp2
+    pb = y[sb + C_PB] + b0 + b1 * dp1 + b2 * dp2
+    p1 = y[s + E_P1] + dp1
+    p2 = y[s + E_P2] + dp2
+    y[sb + C_PA] = pa if pa > p_min else p_min
+    y[sb + C_PB] = pb if pb > p_min else p_min
     y[s + E_P1] = p1 if p1 > p_min else p_min
     y[s + E_P2] = p2 if p2 > p_min else p_min
-    ga = h / accumulator_capacity(y[s + E_PACC], P, e)
-    pacc = y[s + E_PACC] + ga * wk[x + X_QACC] / (1.0 - ga * wk[x + X_DQACC])
     # the gas cannot expand beyond its precharge volume: the accumulator is empty there
-    y[s + E_PACC] = max(pacc, P[e + H_ACC_P0] - P_ATM)
+    y[s + E_PACC] = max(y[s + E_PACC] + dpacc, P[e + H_ACC_P0] - P_ATM)
     y[s + E_E_VALVE_LOSS] += h * wk[x + X_VALVE_LOSS]

@@ -25,7 +25,8 @@ simulation model does.
 
 Numerics: fixed step h; symplectic Euler for the mechanics, exact first-order-lag updates for
 spools and CBV poppets, pressures linearly implicit in the orifice flow
-p+ = p + h (beta/V)(Q(p) - A v+) / (1 - h (beta/V) dQ/dp), dQ/dp <= 0.
+p+ = p + h (beta/V)(Q(p) - A v+) / (1 - h (beta/V) dQ/dp), dQ/dp <= 0; a cylinder on an EHA
+with its lines and accumulator in one such solve over the flows between them (eha_kernel).
 
 The code runs compiled with numba or, unchanged, as plain Python (NUMBA_DISABLE_JIT=1, or
 numba missing). All arrays are preallocated by the caller; nothing allocates per sub-step.
@@ -1015,14 +1016,16 @@ def _substep(y, P, U, h, wk, M, rhs, jr, jz, ja, hvec, dm00, qdd, out, any_eha):
         fa = W_FLOWS + 2 * c
         ga = hb / va
         gb = hb / vb
-        pa = y[ia] + ga * (wk[fa] - rate_a) / (1.0 - ga * wk[fa + 8])
-        pb = y[ib] + gb * (wk[fa + 1] - rate_b) / (1.0 - gb * wk[fa + 9])
-        y[ia] = pa if pa > p_min else p_min
-        y[ib] = pb if pb > p_min else p_min
+        if any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5:
+            # the chambers with the EHA's lines and accumulator, in one solve
+            eha_pressures(y, P, wk, c, h, W_EHA, fa, ga, gb, rate_a, rate_b, P[base + K_LEAK])
+        else:
+            pa = y[ia] + ga * (wk[fa] - rate_a) / (1.0 - ga * wk[fa + 8])
+            pb = y[ib] + gb * (wk[fa + 1] - rate_b) / (1.0 - gb * wk[fa + 9])
+            y[ia] = pa if pa > p_min else p_min
+            y[ib] = pb if pb > p_min else p_min
         sc = S_CYL + c * CYL_STRIDE + C_PC
         y[sc] += (wk[W_PC_TARGET + c] - y[sc]) * wk[W_LAG_COMP]
-        if any_eha and P[P_EHA + c * PEHA_STRIDE] > 0.5:
-            eha_pressures(y, P, wk, c, h, W_EHA)
     y[S_PS] += (wk[W_PS_TARGET] - y[S_PS]) * wk[W_LAG_PUMP]
     y[S_E_SUPPLY] += h * power
     y[S_TIME] += h

@@ -66,6 +66,33 @@ def _side_oil(emu: CraneEmulator, act: str, side_a: bool) -> float:
     return sum(v * (1.0 + p / beta) for v, p in parts)
 
 
+def _volumes(emu: CraneEmulator, act: str) -> list[tuple[float, float]]:
+    """(volume m^3, pressure Pa) of the chambers and lines of the cylinder's EHA."""
+    y = emu.y
+    c = L.CYLINDERS.index(act)
+    cyl = emu.params.cylinder(act)
+    x = y[L.S_Q + L.CYL_COORD[c]]
+    sb = L.S_CYL + c * L.CYL_STRIDE
+    s = L.S_EHA + c * L.EHA_STRIDE
+    vl = emu.params.eha.values["V_LINE"]
+    return [
+        (cyl.v0a + cyl.area_a * (x - cyl.x_min), y[sb + L.C_PA]),
+        (cyl.v0b + cyl.area_b * (cyl.x_max - x), y[sb + L.C_PB]),
+        (vl, y[s + L.E_P1]),
+        (vl, y[s + L.E_P2]),
+    ]
+
+
+def _taken_up(before, after, beta: float) -> float:
+    """Oil the chambers and lines took up over a tick as the kernel's pressure equation
+    p' = beta / V (Q - A v) counts it: the volume the pistons swept plus V dp / beta (at the
+    tick's mean volume), m^3."""
+    return sum(
+        (v1 - v0) + 0.5 * (v0 + v1) * (p1 - p0) / beta
+        for (v0, p0), (v1, p1) in zip(before, after, strict=True)
+    )
+
+
 def _cmd(act: str, u: float) -> list[float]:
     c = [0.0] * 5
     c[L.CYLINDERS.index(act)] = u
@@ -98,8 +125,11 @@ def test_each_quadrant_has_paper_d_flows(emu, quadrant):
     high_a = quadrant in (1, 4)  # the load on the piston side
     h0 = _side_oil(emu, act, high_a)
     w, p_el, e = [], [], []
+    taken = 0.0
     for _ in range(50):
+        before = _volumes(emu, act)
         _, tr = emu.step(_cmd(act, u))
+        taken += _taken_up(before, _volumes(emu, act), emu.P[L.P_BETA])
         d = tr.eha[act]
         w.append(d["speed"])
         p_el.append(d["electrical_j"])
@@ -129,6 +159,10 @@ def test_each_quadrant_has_paper_d_flows(emu, quadrant):
     # closed circuit keeps its oil: what the accumulator gave, chambers and lines took
     assert dv_acc == pytest.approx(-(cyl.area_a - cyl.area_b) * dx, rel=0.25)
     assert dv_acc == pytest.approx(-(_circuit_oil(emu, act) - o0), rel=0.04)
+    # and by the kernel's own count (its pressure equation's): the solve that moves each flow
+    # out of one volume and into the other together keeps the oil to 1e-4 at the plant's h
+    # (solved volume by volume, it was 0.3-5 % off at 0.3125 ms)
+    assert dv_acc == pytest.approx(-taken, rel=1e-4)
     # electrical power: drawn in quadrants 1 and 3, returned in 2 and 4
     e_el = p_el[-1] - p_el[0]
     assert (e_el > 0) == (quadrant in (1, 3))

@@ -5,11 +5,12 @@
 # seed or says "assumption:" and why. Physics: plant_emulator/eha_kernel.py.
 base: nominal.yaml
 
-numerics:
-  # 0.2 ms, not the nominal plant's 0.3125 ms: the closed circuit's oil balance (what the
-  # accumulator gives = what chambers and lines take) drifts 4.3 % over 0.5 s of an assistive
-  # out-stroke at 0.3125 ms, 2.3 % at 0.2 ms (tests/test_eha.py, quadrant 2)
-  step_s: 0.0002
+# numerics: the nominal plant's h = 0.3125 ms. Each EHA's chambers, lines and accumulator are
+# solved together (plant_emulator/eha_kernel.py, eha_pressures), each flow leaving one volume
+# as it enters the other, so the closed circuit keeps its oil at any h: by the kernel's own
+# count to 1e-5 over 0.5 s of each quadrant of tests/test_eha.py at 0.1, 0.2 and 0.3125 ms
+# alike. Solved volume by volume (before) it was off 0.7-5 % at 0.3125 ms (quadrant 2: 1.3 %
+# at 0.1 ms, 3.0 % at 0.2 ms, 5.1 % at 0.3125 ms), and this plant ran at 0.2 ms.
 
 eha:
   cylinders: [main, knuckle]
