@@ -67,9 +67,12 @@ class _DuplicateKey(yaml.constructor.ConstructorError):
 class _Loader(yaml.SafeLoader):
     """SafeLoader that reads 1.0e9 as a float (YAML 1.1 would need 1.0e+9) and refuses what
     would otherwise be misread or crash later: duplicate keys (the last would win silently),
-    aliases (shared or self-containing structures), nesting deeper than MAX_DEPTH."""
+    aliases (shared or self-containing structures), nesting deeper than MAX_DEPTH, and more
+    than ``max_nodes`` nodes when given (text an operator sends: parsing is paid per node)."""
 
     _depth = 0
+    _nodes = 0
+    max_nodes: int | None = None
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         event = self.peek_event()
@@ -80,6 +83,11 @@ class _Loader(yaml.SafeLoader):
         if self._depth >= MAX_DEPTH:
             raise yaml.composer.ComposerError(
                 None, None, f"nested deeper than {MAX_DEPTH} levels", event.start_mark
+            )
+        self._nodes += 1
+        if self.max_nodes is not None and self._nodes > self.max_nodes:
+            raise yaml.composer.ComposerError(
+                None, None, f"more than {self.max_nodes} YAML nodes", event.start_mark
             )
         self._depth += 1
         try:
@@ -167,10 +175,14 @@ def load_yaml(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> Any:
     return parse_yaml(read_text(path, max_bytes), path)
 
 
-def parse_yaml(text: str, path: str | Path) -> Any:
-    """Parse YAML text that came from ``path`` (for the error messages)."""
+def parse_yaml(text: str, path: str | Path, max_nodes: int | None = None) -> Any:
+    """Parse YAML text that came from ``path`` (for the error messages); ``max_nodes``: refuse
+    text of more nodes (scalars, sequences, mappings) before parsing the rest."""
+    loader = None
     try:
-        return yaml.load(text, Loader=_Loader)
+        loader = _Loader(text)  # its reader refuses control characters already
+        loader.max_nodes = max_nodes
+        return loader.get_single_data()
     except _DuplicateKey as exc:
         mark = exc.problem_mark
         raise ConfigError(
@@ -187,6 +199,9 @@ def parse_yaml(text: str, path: str | Path) -> Any:
         raise ConfigError(path, "", f"invalid YAML: {show(str(exc), 200)}") from None
     except RecursionError:  # a last resort: MAX_DEPTH stops nesting long before this
         raise ConfigError(path, "", "invalid YAML: nested too deeply") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
 
 
 class Section:

@@ -70,7 +70,11 @@ class Linkage:
 
     Main joint (Table 2.3): a=la, b=lb, c=lc, d=ld, f=lf, g=lg. Knuckle joint (Table 2.4), same
     roles: a=lh, b=li, c=lj, d=lk, f=lm, g=ln. ``offset`` is theta~ (1.3 rad main, 3.1086 rad
-    knuckle). ``x_min`` .. ``x_max`` is the cylinder's stroke range.
+    knuckle). ``x_min`` .. ``x_max`` is the cylinder's stroke range. A length beyond it (a
+    reading past the end stop: overshoot and noise, which the HALs accept within 5 % of the
+    stroke) is taken at the end stop: the cylinder cannot be there, and the linkage need not
+    close there (the knuckle's does not below 1.1505 m, 2 cm past its stop; found by attack:
+    "math domain error" faulted every kinematic chain on a plausible reading).
     """
 
     a: float
@@ -93,6 +97,7 @@ class Linkage:
     def theta(self, x: float) -> float:
         """Joint angle from cylinder length: Eq. 2.47-2.53 (main) / 2.54-2.60 (knuckle)."""
         a, b, c, d, f, g = self.a, self.b, self.c, self.d, self.f, self.g
+        x = min(max(x, self.x_min), self.x_max)  # at the end stop beyond it (NaN stays NaN)
         ta = self._ta  # 2.47 / 2.54
         tb = math.acos((a * a + d * d - x * x) / (2 * a * d))  # 2.48 / 2.55
         tc = ta - tb  # 2.49 / 2.56
@@ -109,6 +114,7 @@ class Linkage:
         """(theta(x), dtheta_dx(x)) from one pass through the linkage (what the loop's blocks
         and the inverse need together); the same operations as ``theta``, so the same bits."""
         a, b, c, d, f, g = self.a, self.b, self.c, self.d, self.f, self.g
+        x = min(max(x, self.x_min), self.x_max)  # at the end stop beyond it, as theta
         ta = self._ta
         zb = (a * a + d * d - x * x) / (2 * a * d)
         tb = math.acos(zb)

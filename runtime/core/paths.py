@@ -33,7 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from config import ConfigError, CraneConfig, Section, decode_text, load_yaml, parse_yaml, show
+from config import ConfigError, CraneConfig, Section, decode_text, parse_yaml, read_text, show
 from contracts.operator import MAX_PATH_TEXT_BYTES
 from contracts.signals import ACTUATORS
 from control_blocks.path_generator import (
@@ -44,6 +44,12 @@ from control_blocks.path_generator import (
 )
 
 MAX_PATH_BYTES = MAX_PATH_TEXT_BYTES  # one limit for files and for text sent by operators
+# YAML nodes in the largest path a user can write (each point a mapping of every actuator and
+# a speed, a start pose, a name and a description) with room to spare: parsing costs about
+# 20 us a node on the command server's thread, which shares the interpreter with the loop,
+# and 16 KiB of "[1,1,1,...]" is 8000 nodes (150 ms) that are no path
+MAX_PATH_NODES = 64 + MAX_POINTS * (1 + 2 * (len(ACTUATORS) + 1)) + 2 * len(ACTUATORS)
+MAX_NAME_CHARS = 64
 
 
 @dataclass(frozen=True)
@@ -68,12 +74,14 @@ def load_path(
 ) -> PathSpec:
     """Load and check a path file (or ``text``, a path file's content, named ``path``)."""
     if text is None:
-        data = load_yaml(path, MAX_PATH_BYTES)
+        data = parse_yaml(read_text(path, MAX_PATH_BYTES), path, MAX_PATH_NODES)
     else:
         raw = text if isinstance(text, bytes) else text.encode("utf-8", "surrogatepass")
         if len(raw) > MAX_PATH_BYTES:
             raise ConfigError(path, "", f"path text larger than {MAX_PATH_BYTES} bytes")
-        data = parse_yaml(decode_text(raw, path) if isinstance(text, bytes) else text, path)
+        data = parse_yaml(
+            decode_text(raw, path) if isinstance(text, bytes) else text, path, MAX_PATH_NODES
+        )
     root = Section(data, path)
     root.reject_unknown(("name", "description", "start", "points"))
     raw_points = root.raw("points")
@@ -86,6 +94,12 @@ def load_path(
             "control tick)",
         )
     name = root.string("name", Path(path).stem)
+    if not name or len(name) > MAX_NAME_CHARS or not name.isprintable():
+        # it is shown on every operator's status line: no terminal control sequences
+        what = "name" if root.has("name") else "name (the file's stem)"
+        raise root.error(
+            what, f"{show(name, 80)}: expected 1-{MAX_NAME_CHARS} printable characters"
+        )
     if root.has("description"):
         root.string("description")
     start = _start_pose(root.section("start"), crane) if root.has("start") else {}

@@ -12,7 +12,11 @@ Commands: every POST is decoded against its schema in ``contracts.operator`` her
 the CLI could not send is refused with the same message the runtime would give) and sent
 as the CLI sends it, so the runtime validates it once more and its access control decides
 (a viewer's commands never reach it). The e-stop has its own threads, so no slow request
-can hold it up; it needs nothing but a Zenoh link. Other commands run at most 4 at a time.
+can hold it up; it needs nothing but a Zenoh link: one per crane the HMI sees alive, one for
+e-stop-all and one for ids it does not see (found by attack: e-stops to crane ids nobody
+serves, 1 s each, held a shared pool and delayed the real one by N/4 s). Other commands and
+the path lists run at most 4 at a time, and only for cranes the HMI sees alive (an <img> on
+any page can send a GET).
 
 The server listens only where told (default 127.0.0.1:8460). A command must be JSON from the
 page's own origin and the Host must be the one listened on: another site open in the
@@ -56,6 +60,7 @@ POLL_S = 0.5  # status of each crane
 CRANES_S = 2.0  # which cranes are alive
 RELINK_S = 3.0  # a session with no link, or no crane, this long is opened again
 MAX_COMMANDS = 4  # non-e-stop commands in flight at once; more are answered "busy"
+MAX_ESTOPS_QUEUED = 8  # e-stops waiting on one worker; more are answered "in flight"
 _FIELDS = ("tick", "t", "state", "progress")  # besides x_*, x_ref_*, u_*, imu_*
 
 
@@ -72,7 +77,8 @@ class Backend:
         self.cranes: list[str] = []
         self._status: dict[str, tuple[float, bool, dict]] = {}
         self._inflight: set[str] = set()
-        self._estops = ThreadPoolExecutor(4, thread_name_prefix="hmi-estop")
+        # e-stop workers: one per crane seen alive, "*" for e-stop-all, "?" for other ids
+        self._estops: dict[str, tuple[ThreadPoolExecutor, threading.BoundedSemaphore]] = {}
         self._commands = ThreadPoolExecutor(MAX_COMMANDS, thread_name_prefix="hmi-command")
         self._polls = ThreadPoolExecutor(8, thread_name_prefix="hmi-status")
         self._busy = threading.BoundedSemaphore(MAX_COMMANDS)
@@ -186,6 +192,24 @@ class Backend:
         return out
 
     # ---- commands ----
+    def estop_worker(self, cid: str | None) -> tuple[ThreadPoolExecutor, threading.Semaphore]:
+        """The worker an e-stop to ``cid`` runs on (None: to all) and its queue's slots."""
+        name = "*" if cid is None else cid if cid in self.cranes else "?"
+        with self._lock:
+            if name not in self._estops:
+                self._estops[name] = (
+                    ThreadPoolExecutor(1, thread_name_prefix=f"hmi-estop-{name}"),
+                    threading.BoundedSemaphore(MAX_ESTOPS_QUEUED),
+                )
+            return self._estops[name]
+
+    def known(self, cid: str) -> str | None:
+        """Why ``cid`` is not a crane to command here (None: it is one the HMI sees)."""
+        if cid in self.cranes:
+            return None
+        seen = ", ".join(self.cranes) or "none"
+        return f"no runtime of crane {cid} is alive here (cranes seen: {seen})"
+
     def estop(self, cid: str | None) -> tuple[bool, dict]:
         if cid is None:
             results, why = request_all(self.client, "estop")
@@ -208,7 +232,9 @@ class Backend:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
-        for pool in (self._estops, self._commands, self._polls):
+        with self._lock:
+            pools = [pool for pool, _ in self._estops.values()]
+        for pool in (*pools, self._commands, self._polls):
             pool.shutdown(wait=False, cancel_futures=True)
         with contextlib.suppress(Exception):
             self.client.close()
@@ -243,6 +269,17 @@ def make_app(backend: Backend, host: str) -> Starlette:
     async def run(pool: ThreadPoolExecutor, fn, *args) -> tuple[bool, dict]:
         return await asyncio.wrap_future(pool.submit(fn, *args))
 
+    async def estop(cid: str | None) -> Response:
+        pool, slots = backend.estop_worker(cid)
+        if not slots.acquire(blocking=False):  # those queued will stop it: say so at once
+            who = "every crane" if cid is None else f"crane {cid}"
+            return _json({"ok": False, "error": f"e-stops to {who} already in flight"}, 503)
+        try:
+            ok, reply = await run(pool, backend.estop, cid)
+        finally:
+            slots.release()
+        return _json({"ok": ok, **reply}, 200 if ok else 502)
+
     async def index(request: Request) -> Response:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
 
@@ -254,7 +291,15 @@ def make_app(backend: Backend, host: str) -> Starlette:
             cid = crane_of(request)
         except ValueError as exc:
             return _json({"ok": False, "error": str(exc)}, 400)
-        ok, reply = await run(backend._commands, backend.paths, cid)
+        why = backend.known(cid)
+        if why is not None:
+            return _json({"ok": False, "error": why}, 404)
+        if not backend._busy.acquire(blocking=False):
+            return _json({"ok": False, "error": "busy: commands are in flight"}, 429)
+        try:
+            ok, reply = await run(backend._commands, backend.paths, cid)
+        finally:
+            backend._busy.release()
         return _json({"ok": ok, **reply}, 200 if ok else 502)
 
     async def command(request: Request) -> Response:
@@ -264,13 +309,15 @@ def make_app(backend: Backend, host: str) -> Starlette:
         except ValueError as exc:
             return _json({"ok": False, "error": str(exc)}, 400)
         if name == "estop":  # whatever the body, type or origin: a stop depends on nothing
-            ok, reply = await run(backend._estops, backend.estop, cid)
-            return _json({"ok": ok, **reply}, 200 if ok else 502)
+            return await estop(cid)
         refused = refuse_foreign(request)
         if refused is not None:
             return refused
         if name not in COMMANDS:
             return _json({"ok": False, "error": f"unknown command {name[:64]!r}"}, 404)
+        why = backend.known(cid)
+        if why is not None:
+            return _json({"ok": False, "error": why}, 404)
         body = await _read_body(request)
         if body is None:
             return _json({"ok": False, "error": f"body over {MAX_PAYLOAD_BYTES} bytes"}, 413)
@@ -288,8 +335,7 @@ def make_app(backend: Backend, host: str) -> Starlette:
         return _json({"ok": ok, **reply}, 200 if ok else 409)
 
     async def estop_all(request: Request) -> Response:
-        ok, reply = await run(backend._estops, backend.estop, None)
-        return _json({"ok": ok, **reply}, 200 if ok else 502)
+        return await estop(None)
 
     async def stream(request: Request) -> Response:
         cid = request.query_params.get("crane") or None
