@@ -4,11 +4,13 @@ Valve modules (one per section) behave like real proportional-valve electronics:
 delay, then a boot-up heartbeat and a heartbeat every 100 ms; a status frame at its rate;
 commands checked (length, checksum, counter, range) and a bad one ignored and counted; once
 commands have started, when valid ones stop for ``command_timeout_s`` (default 0.1 s) the
-spool goes to neutral and a fault is latched until a ValveReset frame (after which the
-watchdog re-arms with the next command). Sensors send at their DBC rates. EHA servo drives
-(where the plant has them) take their cylinder's valve command and follow the same rules.
-Faults to inject: a sensor that stops, error frames (bus-off), a valve or a drive that stops
-reporting (a drive's own faults: ``emu.drive_fault``, ``emu.regeneration_blocked`` ...).
+spool goes to neutral and a fault is latched until a ValveReset frame, taken
+``reset_delay_s`` after it arrives (default at once; a real module takes some cycles and
+reports its latched fault meanwhile), after which the watchdog re-arms with the next command.
+Sensors send at their DBC rates. EHA servo drives (where the plant has them) take their
+cylinder's valve command and follow the same rules. Faults to inject: a sensor that stops,
+error frames (bus-off), a valve or a drive that stops reporting (a drive's own faults:
+``emu.drive_fault``, ``emu.regeneration_blocked`` ...).
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ class ValveModule:
     timeouts_disabled: int = 0  # timeouts after the controller disabled the valve (shutdown)
     max_gap_ns: int = 0  # longest time between two valid commands while armed
     gaps_over_2_periods: int = 0
+    reset_due_ns: int | None = None  # a ValveReset received, taken at this time
 
 
 @dataclass
@@ -98,12 +101,16 @@ class CanDevices:
         command_timeout_s: float = 0.1,
         boot_delay_s: float = 0.3,
         clock=time.monotonic_ns,
+        reset_delay_s: float = 0.0,
     ) -> None:
         self.emu = emu
         self.bus = bus
         self.mm = mm or MessageMap()
         self.timeout_ns = int(command_timeout_s * 1e9)
         self.boot_ns = int(boot_delay_s * 1e9)
+        # a real module takes a ValveReset some cycles after it arrives, reporting its latched
+        # fault meanwhile: the controller must not take those reports for a failed reset
+        self.reset_delay_ns = int(reset_delay_s * 1e9)
         self.clock = clock
         self.valves = {v: ValveModule(s) for v, s in zip(VALVES, SECTIONS, strict=True)}
         # an EHA cylinder's drive takes the place of its valve section's command
@@ -206,15 +213,19 @@ class CanDevices:
             elif name == "ValveReset":
                 section = int(sig["Section"])
                 for i, v in enumerate(self.valves.values()):
-                    if section in (i, 15) and v.state == 1:
-                        v.state, v.fault_code, v.setpoint = 0, 0, 0.0
-                        v.last_cmd_ns = now
-                        v.armed = False
+                    if section in (i, 15) and v.state == 1 and v.reset_due_ns is None:
+                        v.reset_due_ns = now + self.reset_delay_ns
 
     def tick(self) -> None:
         """One 10 ms device cycle: take commands, run the plant, send what is due."""
         now = self.clock()
         self._receive(now)
+        for v in self.valves.values():  # a ValveReset falls due
+            if v.reset_due_ns is not None and now >= v.reset_due_ns:
+                v.reset_due_ns = None
+                v.state, v.fault_code, v.setpoint = 0, 0, 0.0
+                v.last_cmd_ns = now
+                v.armed = False
         booted = now - self.start_ns >= self.boot_ns
         for v in self.valves.values():
             if v.state == 3 and booted:

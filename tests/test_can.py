@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from contracts.can_frames import MessageMap, open_bus
-from contracts.hal import HalError, Quality
+from contracts.hal import RESET_ACK_S, HalError, Quality
 from io_drivers.can_hal import CAN_ERR_BUSOFF, CanHal
 from plant_emulator.can_face import CanDevices
 from plant_emulator.model import CraneEmulator
@@ -213,6 +213,40 @@ def test_valve_goes_neutral_and_latches_when_commands_stop_until_reset(rig):
     rig.hal.reset()  # ValveReset to all sections
     rig.cycle({"knuckle": 0.5}, n=3)
     assert v.state == 0 and v.setpoint == 0.5
+
+
+def test_a_valve_that_takes_its_reset_late_is_not_a_failed_reset(emu):
+    """The valves take a ValveReset some cycles after it arrives (``reset_delay_s``) and
+    report their latched fault meanwhile: those reports must not latch the cleared fault
+    again (CI's slow vcan guest found it); a valve that keeps its fault past ``reset_ack_s``
+    does latch it."""
+    rig = Rig(emu)
+    try:
+        rig.dev.reset_delay_ns = 80_000_000  # 8 device cycles
+        rig.cycle({"knuckle": 0.5}, n=30)
+        rig.cycle(None, n=12)  # command timeout: every valve latches
+        rig.cycle({}, n=3)
+        assert any("command timeout" in f for f in rig.hal.faults)
+        v = rig.dev.valves["knuckle"]
+        rig.hal.reset()
+        latched_after_reset = 0
+        for _ in range(20):
+            rig.cycle({"knuckle": 0.5})
+            latched_after_reset += v.state == 1
+            assert not rig.hal.faults, list(rig.hal.faults)
+        assert latched_after_reset >= 6  # the late reset was exercised
+        assert v.state == 0 and v.setpoint == 0.5
+
+        rig.cycle(None, n=12)  # latched again; this time the valve never takes the reset
+        rig.cycle({}, n=3)
+        rig.dev.reset_delay_ns = 10**12
+        rig.hal.reset()
+        rig.cycle({}, n=round(RESET_ACK_S / 0.01) - 2)
+        assert not rig.hal.faults
+        rig.cycle({}, n=4)
+        assert any("valve knuckle reports a fault: command timeout" in f for f in rig.hal.faults)
+    finally:
+        rig.close()
 
 
 def test_silent_valve_is_a_fault(rig):

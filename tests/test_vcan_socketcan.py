@@ -266,6 +266,16 @@ def test_the_runtime_faults_on_the_valve_fault_and_an_operator_reset_sends_valve
     assert ok_replies, "the operator reset was never accepted"
     after = vcan.step("after reset")["status"]
     assert after["fault"] is None and after["state"] == "IDLE" and after["hal_faults"] == []
+    # the valves take the reset two device periods late and report their latched fault
+    # meanwhile (the race CI's slow guest found); the runtime did not take those for a fault
+    late = [
+        f
+        for f in vcan.frames
+        if 0x280 <= f.id <= 0x284 and f.t > reset_frames[0].t and f.decode()["State"] == 1
+    ]
+    assert late, "no latched status after the ValveReset: the reset-ack path was not exercised"
+    reasons = [f["reason"] for f in vcan.json("summary.json")["faults"]]
+    assert len([r for r in reasons if "command timeout" in r]) == 1, reasons
     reasons = [f["reason"] for f in vcan.json("summary.json")["faults"]]
     assert any("reports a fault: command timeout" in r for r in reasons), reasons
 

@@ -152,6 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interface", default="socketcan")
     ap.add_argument("--channel", default="vcan0")
     ap.add_argument("--command-timeout", type=float, default=0.1)
+    ap.add_argument(
+        "--reset-delay",
+        type=float,
+        default=0.0,
+        help="s from a ValveReset to the valve's taking it",
+    )
     ap.add_argument("--tick-ms", type=float, default=TICK_S * 1000, help="device cycle")
     ap.add_argument(
         "--silent", default="", help="sensor messages never sent (comma-separated), to save CPU"
@@ -175,7 +181,14 @@ def main(argv: list[str] | None = None) -> int:
     mm = MessageMap()
     bus = InjectingBus(open_bus(args.interface, args.channel), mm)
     clock = MonotonicClock()
-    devices = CanDevices(plant, bus, mm, command_timeout_s=args.command_timeout, clock=clock.now_ns)
+    devices = CanDevices(
+        plant,
+        bus,
+        mm,
+        command_timeout_s=args.command_timeout,
+        clock=clock.now_ns,
+        reset_delay_s=args.reset_delay,
+    )
     for name in filter(None, args.silent.split(",")):
         devices.stop_sensor(name)  # and its node sends no heartbeat either: not fitted
         node = next(
@@ -226,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                     "ticks": devices.k,
                     "tick_ms": args.tick_ms,
                     "command_timeout_s": args.command_timeout,
+                    "reset_delay_s": args.reset_delay,
                     "silent_from_start": sorted(filter(None, args.silent.split(","))),
                     "late_ticks": sched.timing.overruns,
                     "bad_frames": devices.bad_frames,

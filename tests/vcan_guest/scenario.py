@@ -7,7 +7,9 @@ operator would over Zenoh on loopback:
 
 1. a path, with one bad-CRC frame and one alive-counter jump on Stroke_Main during it;
 2. the runtime frozen (SIGSTOP) for longer than the valves' watchdog (``--command-timeout``):
-   the valves latch, the runtime sees the valve fault; then an operator reset (ValveReset);
+   the valves latch, the runtime sees the valve fault; then an operator reset (ValveReset),
+   which the valves take two device periods after it arrives, reporting their latched fault
+   meanwhile (as a real module does; the runtime must not take those for a failed reset);
 3. a second path, during which Stroke_Knuckle goes silent: MISSING, safe state.
 
 Then `crane doctor --json` reports the machine (the host decodes the log with `cantools decode`).
@@ -34,6 +36,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 HERE = Path(__file__).resolve().parent
+RESET_DELAY_PERIODS = 2  # device periods from a ValveReset to the valves' taking it
 START = {"slew": 0.0, "main": 1.30, "knuckle": 1.90, "telescope": 2.0}
 PATH_A = {"name": "vcan_a", "points": [{"slew": 0.15, "main": 1.42, "knuckle": 1.78}]}
 # long enough (about 13 s) to be still running when the silenced sensor reads MISSING
@@ -85,6 +88,9 @@ def run_config(
         controller.write_text(yaml.safe_dump(chain, sort_keys=False))
     base["controller"] = str(controller)
     base["hal"]["can"]["stale_periods"] = stale_periods
+    # the valves take a reset RESET_DELAY_PERIODS after it arrives; the HAL waits up to 10
+    # periods (at least its default 0.5 s) for them to report clear
+    base["hal"]["can"]["reset_ack_s"] = max(0.5, 10 * period_ms / 1000)
     if hal_log:  # debugging: every frame the runtime's HAL read, when it read it
         base["hal"]["can"]["log"] = str(out / "hal.log")
     # an emulated guest stalls now and then: catch up rather than fault on 5 overruns in a row
@@ -186,6 +192,7 @@ class Scenario:
                 str(HERE / "devices.py"),
                 *("--summary", str(self.out / "devices.json")),
                 *("--command-timeout", str(a.command_timeout)),
+                *("--reset-delay", str(RESET_DELAY_PERIODS * a.period_ms / 1000)),
                 *("--tick-ms", str(a.period_ms)),
                 *("--start", ",".join(str(START[k]) for k in START)),
                 *("--silent", ",".join(UNREAD_SENSORS) if a.quiet else ""),
