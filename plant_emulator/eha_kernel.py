@@ -147,7 +147,13 @@ def torque_limit(w, P, e):
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def eha_drive(y, P, U, c, h):
     """One sub-step of the drive, motor, pump shaft and valve positions of cylinder c's EHA,
-    at the line pressures of the step's start; books the drive's and pump's energies."""
+    at the line pressures of the step's start; books the drive's and pump's energies.
+
+    Seed: the speed loop of Paper D sec. 5.1 (Fig. 14), the torque curve, copper loss I^2 R
+    (Eq. 19). Beyond the seed: the faults it latches (over-torque 2, DC-link overvoltage 3)
+    are a drive's; a drive latches the first fault it detects and keeps it until a fault
+    reset, so neither overwrites a fault already latched (by this sub-step or before it).
+    """
     e = P_EHA + c * PEHA_STRIDE
     s = S_EHA + c * EHA_STRIDE
     w = y[s + E_W]
@@ -212,7 +218,9 @@ def eha_drive(y, P, U, c, h):
                 y[s + E_E_BRAKE] += energy - e_ch
                 energy = e_ch
         y[s + E_UDC] = math.sqrt(2.0 * energy / c_dc)
-        if y[s + E_UDC] > P[e + H_UDC_MAX]:
+        # the first fault wins: a latched fault (an over-torque in this very sub-step, or one
+        # the drive model latched before the tick) keeps its cause until a fault reset
+        if y[s + E_UDC] > P[e + H_UDC_MAX] and y[s + E_FAULT] == 0.0:
             y[s + E_FAULT] = FAULT_OVERVOLTAGE
     else:
         y[s + E_UDC] = P[e + H_UDC_NOM]

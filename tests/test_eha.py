@@ -12,6 +12,7 @@ import pytest
 from config import ConfigError
 from plant_emulator import layout as L
 from plant_emulator.eha import FAULTS, accumulator_energy
+from plant_emulator.eha_kernel import eha_drive
 from plant_emulator.model import CraneEmulator
 from plant_emulator.params import load_emulator
 
@@ -356,6 +357,47 @@ def test_drive_faults_are_latched_and_shut_the_poppets(emu):
     assert st["fault_text"] == "DC-link overvoltage" and st["dc_link_v"] > 800.0
     assert held() < 1e-3
     emu.regeneration_blocked(False)
+
+
+def _slots(act: str) -> tuple[int, int, int]:
+    """(cylinder slot, EHA state base, EHA parameter base) of an actuator."""
+    c = L.CYLINDERS.index(act)
+    return c, L.S_EHA + c * L.EHA_STRIDE, L.P_EHA + c * L.PEHA_STRIDE
+
+
+def test_a_latched_fault_keeps_its_first_cause(emu):
+    """The first fault wins until a fault reset: an overvoltage does not overwrite a fault
+    latched before it, neither one the drive model latched before the tick nor an over-torque
+    latched earlier in the same sub-step (before, the trip rewrote fault 3 every sub-step the
+    DC link was over it)."""
+    c, s, e = _slots("main")
+    # a drive fault (4) latched while the DC link (capacitor: regeneration blocked) is over
+    # its trip: the ticks after keep reporting 4
+    emu.reset(pose={"main": 1.45, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    emu.regeneration_blocked(True)
+    emu.drive_command("main", enable=True, load_holding=True)
+    for _ in range(10):
+        emu.step(_cmd("main", 0.0))
+    emu.drive_fault("main")
+    emu.y[s + L.E_UDC] = emu.P[e + L.H_UDC_MAX] + 50.0
+    for _ in range(3):
+        emu.step(_cmd("main", 0.0))
+    assert emu.drive_status("main")["fault"] == 4
+    assert emu.drives.faults_seen == [("main", 4)]
+    emu.regeneration_blocked(False)
+    # one sub-step in which the over-torque timer runs out (fault 2) while braking at the
+    # torque limit charges the DC link over its trip: 2 stays the cause
+    emu.reset(pose={"main": 1.45, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    y, P, U = emu.y.copy(), emu.P, emu.U.copy()
+    U[L.U_REGEN_OK] = 0.0
+    U[L.U_DRIVE_EN + c] = 1.0
+    U[L.U_VALVE + c] = -1.0  # full reverse while the shaft turns forward: braking at the limit
+    y[s + L.E_W] = 300.0
+    y[s + L.E_T_SAT] = P[e + L.H_T_SAT_MAX]
+    y[s + L.E_UDC] = P[e + L.H_UDC_MAX] - 1.0
+    eha_drive(y, P, U, c, emu.h)
+    assert y[s + L.E_UDC] > P[e + L.H_UDC_MAX]  # both causes in this sub-step
+    assert y[s + L.E_FAULT] == 2
 
 
 def test_an_eha_section_with_a_mistake_names_file_and_key(tmp_path):
