@@ -155,7 +155,10 @@ def eha_drive(y, P, U, c, h):
     motoring drive and gets eta |p_motor| back from a regenerating one. The faults it
     latches (over-torque 2, DC-link overvoltage 3) are a drive's; a drive latches the first
     fault it detects and keeps it until a fault reset, so neither overwrites a fault already
-    latched (by this sub-step or before it).
+    latched (by this sub-step or before it). The holding brake (engaged while the drive is
+    disabled or faulted) and the bound of the shaft's speed to 1.2 w_max (a load driving the
+    pump) dissipate what they take from the shaft: booked with the drive's losses, so that
+    electrical energy in = work + losses + stored closes with either acting.
     """
     e = P_EHA + c * PEHA_STRIDE
     s = S_EHA + c * EHA_STRIDE
@@ -182,7 +185,8 @@ def eha_drive(y, P, U, c, h):
         else:
             t_m = t_need
             y[s + E_T_SAT] = 0.0
-        w_new = w + h * (t_m - t_pump - t_fric) / jm
+        free = w + h * (t_m - t_pump - t_fric) / jm
+        w_new = free
     else:
         # disabled: no torque, the holding brake holds the shaft up to its torque
         free = w - h * (t_pump + t_fric) / jm
@@ -195,6 +199,10 @@ def eha_drive(y, P, U, c, h):
     elif w_new < -1.2 * P[e + H_W_MAX]:
         w_new = -1.2 * P[e + H_W_MAX]
     y[s + E_W] = w_new
+    # what the holding brake and the speed bound took from the shaft: the torque
+    # jm (free - w_new) / h they applied, at the speed every other torque is booked at
+    # (w_new), booked with the drive's losses (0 while neither acts: free = w_new)
+    p_held = jm * (free - w_new) * w_new / h
     y[s + E_TM] = t_m
     # electrical side: copper (Eq. 19), inverter; the DC link
     i_q = t_m / P[e + H_KT]
@@ -233,7 +241,7 @@ def eha_drive(y, P, U, c, h):
     y[s + E_E_EL] += h * supplied
     if supplied < 0.0:
         y[s + E_E_REGEN] -= h * supplied
-    y[s + E_E_DRIVE_LOSS] += h * (p_cu + p_inv + t_fric * w_new)
+    y[s + E_E_DRIVE_LOSS] += h * (p_cu + p_inv + t_fric * w_new + p_held)
     y[s + E_E_PUMP_LOSS] += h * (P[e + H_PUMP_LEAK] * dp * dp + P[e + H_PUMP_FRIC] * w_new * w_new)
     # poppet valves: open while commanded and the drive is operational (their supply is the
     # drive's brake output); a failed poppet stays where its fault holds it

@@ -224,28 +224,41 @@ def _stored(emu: CraneEmulator, act: str) -> float:
     return oil + kin + accumulator_energy(y[s + L.E_PACC], emu.params.eha.values)
 
 
-@pytest.mark.parametrize("u", [0.5, -0.5])
-def test_energy_balance_electrical_in_is_work_plus_losses(emu, u):
-    """Electrical energy in = hydraulic work into the cylinder + the drive's, pump's and
-    valves' losses + the change of what the circuit stores, within 1 % (of the electrical
-    energy when pumping, of the load's work when it drives the pump and regenerates)."""
-    act = "main"
-    emu.reset(pose={"main": 1.4, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
-    t0 = emu.truth()
-    s0 = _stored(emu, act)
-    emu.drive_command(act, enable=True, load_holding=True)
-    for k in range(300):
-        emu.step(_cmd(act, u if k < 250 else 0.0))
+def _balance(emu: CraneEmulator, act: str, t0, s0: float) -> tuple[float, float, tuple]:
+    """(electrical energy in, residual el - (work + losses + stored), the terms) since t0."""
     tr = emu.truth()
     d = tr.eha[act]
     work = tr.cylinder_work[act] - t0.cylinder_work[act]
     losses = d["drive_loss_j"] + d["pump_loss_j"] + d["valve_loss_j"]
     stored = _stored(emu, act) - s0
     el = d["electrical_j"]
-    residual = el - (work + losses + stored)
+    return el, el - (work + losses + stored), (el, work, losses, stored)
+
+
+@pytest.mark.parametrize("disable_at", [None, 200])
+@pytest.mark.parametrize("u", [0.5, -0.5])
+def test_energy_balance_electrical_in_is_work_plus_losses(emu, u, disable_at):
+    """Electrical energy in = hydraulic work into the cylinder + the drive's, pump's and
+    valves' losses + the change of what the circuit stores, within 1 % (of the electrical
+    energy when pumping, of the load's work when it drives the pump and regenerates); also
+    with the drive disabled at speed, its holding brake stopping the pump (its dissipation
+    is one of the drive's losses: unbooked, lowering was off +1.37 %)."""
+    act = "main"
+    emu.reset(pose={"main": 1.4, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    t0 = emu.truth()
+    s0 = _stored(emu, act)
+    emu.drive_command(act, enable=True, load_holding=True)
+    for k in range(300):
+        if k == disable_at:
+            emu.drive_command(act, enable=False, load_holding=False)
+        emu.step(_cmd(act, u if k < 250 else 0.0))
+    tr = emu.truth()
+    d = tr.eha[act]
+    work = tr.cylinder_work[act] - t0.cylinder_work[act]
+    el, residual, terms = _balance(emu, act, t0, s0)
     scale = el if u > 0 else -work
     assert scale > 2e3  # a real move: kJ, not noise
-    assert abs(residual) < 0.01 * scale, (el, work, losses, stored)
+    assert abs(residual) < 0.01 * scale, terms
     if u < 0:
         assert d["regenerated_j"] > 0.3 * -work  # the load drove the pump: energy came back
     assert tr.energy_consumed == pytest.approx(
@@ -256,6 +269,37 @@ def test_energy_balance_electrical_in_is_work_plus_losses(emu, u):
         + tr.energy_by_actuator["ls_standby"],
         rel=1e-9,
     )
+
+
+@pytest.mark.parametrize("brake_torque", [0.0, 20.0])
+def test_a_load_driving_the_pump_past_its_brake_is_booked_as_losses(tmp_path, brake_torque):
+    """Poppets stuck open, the drive disabled, a holding brake too weak for the load (20 N m
+    against the 57 N m it takes, or none): the load drives the pump, the slipping brake and
+    the bound of the shaft's speed (1.2 w_max, reached without a brake) dissipate what it
+    delivers, and the balance still closes within 1 % of the load's work (unbooked, 56 % of it
+    was missing without a brake, 77 % with the 20 N m one)."""
+    p = tmp_path / "weak_brake.yaml"
+    p.write_text(f"base: eha.yaml\neha: {{drive: {{brake_torque: {brake_torque}}}}}\n")
+    emu = CraneEmulator(load_emulator(p))
+    act = "main"
+    emu.reset(pose={"main": 1.4, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    t0 = emu.truth()
+    s0 = _stored(emu, act)
+    emu.drive_command(act, enable=True, load_holding=True)
+    for _ in range(20):
+        emu.step(_cmd(act, 0.0))
+    emu.load_holding_fault(act, "close")
+    emu.drive_command(act, enable=False, load_holding=False)
+    w_top = 0.0
+    for _ in range(130):
+        _, tr = emu.step(_cmd(act, 0.0))
+        w_top = max(w_top, abs(tr.eha[act]["speed"]))
+    work = tr.cylinder_work[act] - t0.cylinder_work[act]
+    assert -work > 4e3  # kJ lowered through the pump
+    if brake_torque == 0.0:
+        assert w_top == pytest.approx(1.2 * emu.params.eha.w_max)  # the bound acted
+    _, residual, terms = _balance(emu, act, t0, s0)
+    assert abs(residual) < 0.01 * -work, terms
 
 
 def test_the_ls_pump_shaft_energy_is_its_hydraulic_energy_over_its_efficiency():
