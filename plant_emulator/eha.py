@@ -6,7 +6,10 @@ This module reads and checks the section (errors name the file and the key), fil
 kernel's parameter blocks, and is the drives' device side above the kernel: the CiA 402 style
 state (enable, fault, fault reset), the faults the drive itself detects beyond those the
 kernel latches (an overspeed request; a load-holding valve whose position monitor disagrees
-with its command), and the status a drive reports.
+with its command), the DC link's bleeder (with the power stage off it discharges a capacitor
+link charged above its nominal voltage, so an overvoltage trip can be reset once the link is
+back under it: beyond the seed, an assumption of the plant file), and the status a drive
+reports.
 
 Values from the seed: Paper D Table 3-5 (servo drive, AM8064R motor, A10FZG018 pump, HAB20
 accumulator, Sun CKCB POCV, CXAD check valve, RDDA relief valve, Parker DSH121 poppet), the
@@ -64,6 +67,7 @@ class EhaSpec:
     values: dict[str, float]  # kernel parameter (H_* name without the prefix) -> value
     p_acc_initial: float  # accumulator pressure at reset (Pa gauge)
     regenerative: bool  # the DC link's supply takes regenerated power back
+    bleeder_s: float = 1.0  # time constant of the bleeder's discharge toward UDC_NOM; 0: none
 
     @property
     def w_max(self) -> float:
@@ -109,6 +113,7 @@ def parse_eha(root: Section, cylinder_names: Sequence[str]) -> EhaSpec | None:
             "chopper_voltage",
             "over_torque_s",
             "brake_torque",
+            "bleeder_time_constant",
         )
     )
     p = s.section("pump")
@@ -177,7 +182,8 @@ def parse_eha(root: Section, cylinder_names: Sequence[str]) -> EhaSpec | None:
         "T_BRAKE": d.number("brake_torque", lo=0.0),
     }
     mode = s.string("dc_link", "regenerative", choices=("regenerative", "capacitor"))
-    return EhaSpec(tuple(names), vals, initial, mode == "regenerative")
+    bleeder = d.number("bleeder_time_constant", 1.0, lo=0.0)
+    return EhaSpec(tuple(names), vals, initial, mode == "regenerative", bleeder)
 
 
 def fill(P: np.ndarray, spec: EhaSpec | None) -> None:
@@ -223,6 +229,16 @@ class Drives:
     ``before_tick()`` and ``after_tick(dt)`` are called by the emulator around the kernel's
     tick. A latched fault disables the drive (its holding brake holds the pump) and so closes
     the poppets; it clears only with a fault reset once its cause has gone.
+
+    The bleeder of a capacitor DC link (``dc_link: capacitor``): with the power stage off (the
+    drive disabled or faulted), a link above its nominal voltage U_n discharges toward it,
+    U_n + (U - U_n) exp(-t / bleeder_s), through the drive's brake resistor (a regenerative
+    link whose supply stopped taking power back, ``regeneration_blocked``, has none: it is
+    back at U_n as soon as its supply takes power again); the energy it burns is booked with
+    the brake chopper's (E_E_BRAKE). It acts on each tick the stage is off from the start:
+    the kernel then neither charges nor draws the link, so the decay applied once after the
+    tick is exact; a stage that goes off within a tick (a trip) bleeds from the next one, at
+    most one tick late.
     """
 
     def __init__(self, spec: EhaSpec | None) -> None:
@@ -230,6 +246,7 @@ class Drives:
         self.names = spec.cylinders if spec else ()
         self._slot = {n: L.CYLINDERS.index(n) for n in self.names}
         self._mismatch = dict.fromkeys(self.names, 0.0)
+        self._stage_off = dict.fromkeys(self.names, False)  # for the whole tick: it may bleed
         # per drive, what the per-tick checks index: (name, slot, state base)
         self._where = tuple((n, c, L.S_EHA + c * L.EHA_STRIDE) for n, c in self._slot.items())
         self.faults_seen: list[tuple[str, int]] = []
@@ -247,6 +264,7 @@ class Drives:
             U[L.U_DRIVE_EN + c] = 0.0
             U[L.U_LH_FAIL + c] = 0.0
             self._mismatch[n] = 0.0
+            self._stage_off[n] = False
         U[L.U_REGEN_OK] = 1.0 if (self.spec is None or self.spec.regenerative) else 0.0
         self.faults_seen.clear()
 
@@ -289,17 +307,23 @@ class Drives:
 
     def before_tick(self, y: np.ndarray, U: np.ndarray, raw: Sequence[float]) -> None:
         """Check each drive's set-point as it arrives: beyond the speed limit (|u| > 1) is an
-        overspeed request, refused: the drive faults rather than run a speed it cannot."""
-        for n, c, _ in self._where:
+        overspeed request, refused: the drive faults rather than run a speed it cannot. Note
+        which power stages are off for the tick (the bleeder's)."""
+        for n, c, s in self._where:
             v = float(raw[c]) if c < len(raw) else 0.0
             if U.item(L.U_DRIVE_EN + c) > 0.5 and not abs(v) <= 1.0 + 1e-9:  # NaN too
                 self.fault(y, n, OVERSPEED)
+            self._stage_off[n] = U.item(L.U_DRIVE_EN + c) < 0.5 or y.item(s + L.E_FAULT) != 0.0
 
     def after_tick(self, y: np.ndarray, U: np.ndarray, dt: float) -> None:
         """The poppets' position monitors: open when commanded shut, or shut when commanded
         open (with the drive operational), for LH_MONITOR_S is a fault; also pick up the
-        faults the kernel latched in the tick."""
+        faults the kernel latched in the tick; then the bleeder (the class docstring)."""
         # .item(): a Python float, not a numpy scalar (every drive, every tick)
+        bleed = 0.0  # the factor exp(-dt / bleeder_s) on the link's excess voltage; 0: none
+        if self.spec is not None and not self.spec.regenerative and self.spec.bleeder_s > 0.0:
+            bleed = math.exp(-dt / self.spec.bleeder_s)
+            u_nom, c_dc = self.spec.values["UDC_NOM"], self.spec.values["C_DC"]
         for n, c, s in self._where:
             ok = U.item(L.U_DRIVE_EN + c) > 0.5 and y.item(s + L.E_FAULT) == 0.0
             want = ok and U.item(L.U_LH + c) > 0.5
@@ -312,6 +336,12 @@ class Drives:
             code = int(y.item(s + L.E_FAULT))
             if code and (n, code) not in self.faults_seen:
                 self.faults_seen.append((n, code))
+            if bleed and self._stage_off[n]:
+                u = y.item(s + L.E_UDC)
+                if u > u_nom:
+                    u_new = u_nom + (u - u_nom) * bleed
+                    y[s + L.E_UDC] = u_new
+                    y[s + L.E_E_BRAKE] += 0.5 * c_dc * (u * u - u_new * u_new)
 
     def status(self, y: np.ndarray, U: np.ndarray, actuator: str) -> dict:
         """What the drive reports: CiA 402 status word, speed (rpm), torque (N m), DC-link

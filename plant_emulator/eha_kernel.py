@@ -21,7 +21,8 @@ link.
 - DC link: a supply that takes regenerated power back (grid-tied active front end or a
   battery, as the seed counts regenerated energy back), or - with U[U_REGEN_OK] = 0 - a
   capacitor behind a diode rectifier, which regeneration charges until the brake chopper or
-  the overvoltage trip (fault 3).
+  the overvoltage trip (fault 3); with the power stage off a bleeder discharges it toward its
+  nominal voltage (beyond the seed: plant_emulator.eha, once per tick).
 - With the drive disabled (or faulted) the motor's holding brake holds the pump and the
   poppets close: the poppets are supplied through the drive's brake output, so a drive fault
   closes them in the same sub-step (assumption: how a servo drive switches a holding brake).

@@ -464,6 +464,49 @@ def test_the_inverter_efficiency_follows_the_power_flow(emu, regenerating):
     assert supplied == pytest.approx(p_motor * eta if regenerating else p_motor / eta, rel=1e-12)
 
 
+def test_an_overvoltage_trip_resets_once_the_bleeder_has_discharged_the_link(tmp_path):
+    """dc_link: capacitor: lowering 581 kg charges the link to its trip (fault 3); with the
+    power stage off the bleeder discharges it toward 565 V (time constant 1 s), so a reset is
+    refused while the link is over 800 V and clears the fault once it is under (before, the
+    link stayed over the trip and no reset ever cleared it)."""
+    p = tmp_path / "capacitor.yaml"
+    p.write_text("base: eha.yaml\neha: {dc_link: capacitor}\n")
+    emu = CraneEmulator(load_emulator(p))
+    _, _, e = _slots("main")
+    u_nom, u_max, c_dc = (emu.P[e + k] for k in (L.H_UDC_NOM, L.H_UDC_MAX, L.H_C_DC))
+    emu.reset(pose={"main": 1.45, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    emu.drive_command("main", enable=True, load_holding=True)
+    for _ in range(100):
+        emu.step(_cmd("main", -0.6))
+        if emu.drive_status("main")["fault"]:
+            break
+    st = emu.drive_status("main")
+    assert st["fault"] == 3 and st["dc_link_v"] > u_max
+    u0, burnt0 = st["dc_link_v"], emu.truth().eha["main"]["brake_chopper_j"]
+    emu.drive_command("main", enable=True, load_holding=True, fault_reset=True)
+    assert emu.drive_status("main")["fault"] == 3  # still over the trip: refused
+    ticks = 0
+    while emu.drive_status("main")["dc_link_v"] > u_max:
+        emu.step(_cmd("main", 0.0))
+        ticks += 1
+        assert ticks < 50
+    # the excess over 565 V falls as exp(-t / 1 s)
+    u1 = emu.drive_status("main")["dc_link_v"]
+    assert u1 - u_nom == pytest.approx((u0 - u_nom) * math.exp(-ticks * 0.01), rel=1e-9)
+    burnt = emu.truth().eha["main"]["brake_chopper_j"] - burnt0
+    assert burnt == pytest.approx(0.5 * c_dc * (u0 * u0 - u1 * u1), rel=1e-9)
+    emu.drive_command("main", enable=True, load_holding=True, fault_reset=True)
+    assert emu.drive_status("main")["fault"] == 0
+    # enabled again, the drive holds its charge (the bleeder works with the stage off only)
+    emu.step(_cmd("main", 0.0))
+    assert emu.drive_status("main")["dc_link_v"] == pytest.approx(u1, abs=1.0)
+    # disabled, the link goes on falling toward 565 V
+    emu.drive_command("main", enable=False, load_holding=False)
+    for _ in range(300):
+        emu.step(_cmd("main", 0.0))
+    assert u_nom < emu.drive_status("main")["dc_link_v"] < u_nom + 0.06 * (u1 - u_nom)
+
+
 def test_an_eha_section_with_a_mistake_names_file_and_key(tmp_path):
     p = tmp_path / "mine.yaml"
     p.write_text("base: eha.yaml\neha: {cylinders: [slew]}\n")
@@ -471,6 +514,9 @@ def test_an_eha_section_with_a_mistake_names_file_and_key(tmp_path):
         load_emulator(p)
     p.write_text("base: eha.yaml\neha: {drive: {peak_torque: -1}}\n")
     with pytest.raises(ConfigError, match=r"eha.drive.peak_torque"):
+        load_emulator(p)
+    p.write_text("base: eha.yaml\neha: {drive: {bleeder_time_constant: -1}}\n")
+    with pytest.raises(ConfigError, match=r"mine.yaml.*eha.drive.bleeder_time_constant"):
         load_emulator(p)
     p.write_text("base: eha.yaml\neha: {pump: {displacment_cc: 18}}\n")
     with pytest.raises(ConfigError, match=r"eha.pump.displacment_cc: unknown key"):

@@ -45,6 +45,11 @@ eha:
     dc_link_capacitance: 1.0e-3   # assumption: 1 mF, a servo drive of about 12 kW
     overvoltage: 800.0         # assumption: the trip of a drive on a 400 V supply
     chopper_voltage: 0.0       # assumption: no brake chopper (the supply regenerates)
+    # assumption: dc_link capacitor only: with the power stage off (disabled or faulted) the
+    # drive's bleeder (its brake resistor switched across the link) discharges the link from
+    # above 565 V toward it with this time constant (s; 0: none), so an overvoltage trip can
+    # be reset once the link is back under 800 V (plant_emulator.eha)
+    bleeder_time_constant: 1.0
     # assumption: a torque demand beyond the curve for 1 s is an overload (a drive's I2t)
     over_torque_s: 1.0
     # assumption: a holding brake of 100 N m on the motor, engaged while the drive is
