@@ -151,14 +151,15 @@ def eha_drive(y, P, U, c, h):
     at the line pressures of the step's start; books the drive's and pump's energies.
 
     Seed: the speed loop of Paper D sec. 5.1 (Fig. 14), the torque curve, copper loss I^2 R
-    (Eq. 19). Beyond the seed: the inverter's efficiency (an assumption of the plant file).
-    The faults it latches (over-torque 2, DC-link overvoltage 3) are a drive's; a drive
-    latches the first fault it detects and keeps it until a fault reset, so neither
-    overwrites a fault already latched (by this sub-step or before it). The holding brake
-    (engaged while the drive is disabled or faulted) and the bound of the shaft's speed to
-    1.2 w_max (a load driving the pump) dissipate what they take from the shaft: booked with
-    the drive's losses, so that electrical energy in = work + losses + stored closes with
-    either acting.
+    (Eq. 19). Beyond the seed: the inverter's efficiency eta (an assumption of the plant
+    file), taken in the direction the power flows: the DC link supplies p_motor / eta to a
+    motoring drive and gets eta |p_motor| back from a regenerating one. The faults it
+    latches (over-torque 2, DC-link overvoltage 3) are a drive's; a drive latches the first
+    fault it detects and keeps it until a fault reset, so neither overwrites a fault already
+    latched (by this sub-step or before it). The holding brake (engaged while the drive is
+    disabled or faulted) and the bound of the shaft's speed to 1.2 w_max (a load driving the
+    pump) dissipate what they take from the shaft: booked with the drive's losses, so that
+    electrical energy in = work + losses + stored closes with either acting.
     """
     e = P_EHA + c * PEHA_STRIDE
     s = S_EHA + c * EHA_STRIDE
@@ -208,8 +209,11 @@ def eha_drive(y, P, U, c, h):
     i_q = t_m / P[e + H_KT]
     p_cu = i_q * i_q * P[e + H_R]
     p_motor = t_m * w_new + p_cu
-    p_inv = (1.0 / P[e + H_ETA_INV] - 1.0) * abs(p_motor)
-    p_el = p_motor + p_inv
+    # the inverter's efficiency in the direction the power flows: motoring, the DC link gives
+    # p_motor / eta; regenerating, it gets eta |p_motor| back (the loss p_el - p_motor >= 0)
+    eta = P[e + H_ETA_INV]
+    p_el = p_motor / eta if p_motor > 0.0 else p_motor * eta
+    p_inv = p_el - p_motor
     supplied = p_el
     if U[U_REGEN_OK] < 0.5:
         # a capacitor behind a diode rectifier: regeneration charges it, the rectifier only

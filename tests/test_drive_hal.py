@@ -218,7 +218,10 @@ def test_a_dc_link_above_its_limit_is_a_fault_whatever_the_drive_says(rig):
 
 def test_regeneration_into_a_blocked_dc_link_trips_the_drive_and_the_hal(rig):
     """Lowering the main boom regenerates; a supply that takes nothing back lets the DC link
-    rise until the drive trips: the HAL faults on both the fault code and the voltage."""
+    rise until the drive trips: the HAL faults on the status word and the fault code. (Its
+    own voltage check need not fire here: the drive trips at 800.02 V, which the DBC's 0.1 V
+    steps send as 800.0, not above the 800 V limit; that check has its own test,
+    test_a_dc_link_above_its_limit_is_a_fault_whatever_the_drive_says.)"""
     rig.emu.reset(pose={**POSE, "main": 1.45}, payload_mass=581.0)
     rig.emu.regeneration_blocked(True)
     try:
@@ -230,7 +233,7 @@ def test_regeneration_into_a_blocked_dc_link_trips_the_drive_and_the_hal(rig):
         rig.cycle({"main": -0.6, "lh_main": 1.0}, n=2)  # the 20 ms status with the fault code
         faults = list(rig.hal.faults)
         assert "drive main: DC-link overvoltage" in faults, faults
-        assert "drive main: DC-link overvoltage (above 800 V)" in faults
+        assert rig.hal.drive_state["main"].dc_link_v >= 799.9  # what the drive reports
     finally:
         rig.emu.regeneration_blocked(False)
 

@@ -444,6 +444,26 @@ def test_a_latched_fault_keeps_its_first_cause(emu):
     assert y[s + L.E_FAULT] == 2
 
 
+@pytest.mark.parametrize("regenerating", [False, True])
+def test_the_inverter_efficiency_follows_the_power_flow(emu, regenerating):
+    """Motoring, the DC link supplies p_motor / eta; regenerating, it gets eta |p_motor| back
+    (before, regeneration returned (2 - 1/eta) |p_motor|: 0.96907 instead of 0.97)."""
+    c, s, e = _slots("main")
+    emu.reset(pose={"main": 1.45, "knuckle": 1.6, "telescope": 2.0}, payload_mass=581.0)
+    y, P, U = emu.y.copy(), emu.P, emu.U.copy()
+    U[L.U_DRIVE_EN + c] = 1.0
+    # regenerating: full reverse while the shaft turns forward (braking at the torque limit);
+    # motoring: full forward from rest
+    y[s + L.E_W] = 300.0 if regenerating else 0.0
+    U[L.U_VALVE + c] = -1.0 if regenerating else 1.0
+    supplied = eha_drive(y, P, U, c, emu.h)
+    t_m, w = y[s + L.E_TM], y[s + L.E_W]
+    p_motor = t_m * w + (t_m / P[e + L.H_KT]) ** 2 * P[e + L.H_R]
+    eta = P[e + L.H_ETA_INV]
+    assert (p_motor < -1e3) if regenerating else (p_motor > 1e2)
+    assert supplied == pytest.approx(p_motor * eta if regenerating else p_motor / eta, rel=1e-12)
+
+
 def test_an_overvoltage_trip_resets_once_the_bleeder_has_discharged_the_link(tmp_path):
     """dc_link: capacitor: lowering 581 kg charges the link to its trip (fault 3); with the
     power stage off the bleeder discharges it toward 565 V (time constant 1 s), so a reset is
