@@ -14,7 +14,7 @@ import os
 import platform
 import subprocess
 import sys
-from pathlib import Path
+import tempfile
 
 CHILD = r"""
 import sys, time
@@ -69,11 +69,9 @@ def main() -> None:
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
     )
-    cache = Path(__file__).resolve().parents[1] / "plant_emulator" / "__pycache__"
-    for p in cache.glob("kernel.*.nb*"):
-        p.unlink()
-    cold, _ = run("kernel", 10, 1)
-    warm, _ = run("kernel", 10, 1)
+    with tempfile.TemporaryDirectory() as empty:  # numba's cache, empty, then filled
+        cold, _ = run("kernel", 10, 1, {"NUMBA_CACHE_DIR": empty})
+        warm, _ = run("kernel", 10, 1, {"NUMBA_CACHE_DIR": empty})
     _, plain_rtf = run("step", 5, 1, {"NUMBA_DISABLE_JIT": "1"})
     print(f"start-up incl. compile, empty cache : {cold:6.1f} s")
     print(f"start-up with numba's disk cache     : {warm:6.1f} s")

@@ -3,7 +3,10 @@ fast-math flags, for both kernels."""
 
 from __future__ import annotations
 
+import hashlib
+import os
 import sys
+from pathlib import Path
 
 # Two optional probes numba makes when it first loads a compiled function: scipy's BLAS (for
 # np.dot and np.linalg in compiled code; 0.12 s of start-up) and cffi (0.05 s). No kernel uses
@@ -38,6 +41,37 @@ else:
     _import_numba_without_probes()
 
 
+def sources_digest(folder: Path = Path(__file__).parent) -> str:
+    """A digest of every source file of the emulator's package (names and bytes)."""
+    h = hashlib.sha256()
+    for f in sorted(folder.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def cache_dir(digest: str, environ: dict | None = None) -> str:
+    """Where numba keeps the compiled kernels of sources with ``digest``: under
+    NUMBA_CACHE_DIR when the user sets one, else the user's cache folder."""
+    env = os.environ if environ is None else environ
+    base = env.get("NUMBA_CACHE_DIR") or os.path.join(
+        env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+        "crane-runtime",
+        "numba",
+    )
+    return os.path.join(base, digest)
+
+
+if "numba" in sys.modules and sys.modules["numba"] is not None:
+    # numba's cache of a function is invalidated by its own file's time stamp only, not by
+    # the files of the functions it inlines or the layout constants it compiles in: editing
+    # eha_kernel.py alone left kernel.py's cached advance() running the old EHA physics. So
+    # the cache lives in a folder named by the digest of every source of this package: any
+    # edit compiles afresh (about 17 s), and unchanged sources load from the cache.
+    import numba
+
+    numba.config.CACHE_DIR = cache_dir(sources_digest())
+
+
 # Fast-math without the flags that change results (contraction into FMAs, reassociation,
 # approximate reciprocals): with those, the machine code, and so the last bits of a
 # trajectory, depended on which functions a process compiled and which it loaded from numba's
@@ -45,4 +79,4 @@ else:
 # and Dask workers drifted apart from the in-process run. These flags only assume finite math.
 FASTMATH = {"nnan", "ninf", "nsz"}
 
-__all__ = ["FASTMATH", "njit"]
+__all__ = ["FASTMATH", "cache_dir", "njit", "sources_digest"]
