@@ -93,8 +93,11 @@ def run_config(
     base["hal"]["can"]["reset_ack_s"] = max(0.5, 10 * period_ms / 1000)
     if hal_log:  # debugging: every frame the runtime's HAL read, when it read it
         base["hal"]["can"]["log"] = str(out / "hal.log")
-    # an emulated guest stalls now and then: catch up rather than fault on 5 overruns in a row
-    base["scheduler"] = {"overrun_policy": "catch_up", "max_consecutive_overruns": 100}
+    # an emulated guest stalls now and then, and on a loaded host its ticks take 40-200 ms of
+    # the 100 ms period: skip the missed periods (counted) rather than run them back to back,
+    # which after the 4 s freeze never caught up (100 consecutive overruns, the loop seconds
+    # behind, reading frames seconds old), and fault on 100 overruns in a row, not 5
+    base["scheduler"] = {"overrun_policy": "skip", "max_consecutive_overruns": 100}
     # Normal priority (unless --rt): in an emulated guest mlockall pages in every mapped
     # library over 9p (seconds in which the HAL reads nothing), and a SCHED_FIFO loop thread
     # waits for the GIL held by the process's normal-priority threads whenever the starved
