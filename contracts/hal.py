@@ -288,6 +288,8 @@ class DriveOffWatch:
 
 
 RESET_ACK_S = 0.5
+# a longer wait would hide a persisting device fault that long after each reset
+MAX_RESET_ACK_S = 5.0
 
 
 class ResetAck:

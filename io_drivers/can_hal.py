@@ -70,6 +70,7 @@ from contracts.can_frames import (
 )
 from contracts.hal import (
     DRIVE_SW_FAULT,
+    MAX_RESET_ACK_S,
     RESET_ACK_S,
     ChannelHealth,
     DriveOffWatch,
@@ -428,13 +429,16 @@ class CanHal:
         self.error_frames = 0
         self._tx_failing = 0
         self._disabled = False
-        self._send("ValveReset", {"Section": 15})
+        # a reset frame the bus refused would leave the valves latched while the HAL waited
+        # for them to take it: a fault, so the reset is refused with the reason
+        if self._valve_sections and not self._send("ValveReset", {"Section": 15}):
+            self._fault("CAN ValveReset not sent")
         for a in self.drive_state:
             self._enable_step[a] = 0
             self._off.commanded(a, False)
-            self._send(
-                f"DriveCmd_{a.capitalize()}", {"TargetVelocity": 0, "ControlWord": CW_FAULT_RESET}
-            )
+            cmd = {"TargetVelocity": 0, "ControlWord": CW_FAULT_RESET}
+            if not self._send(f"DriveCmd_{a.capitalize()}", cmd):
+                self._fault(f"CAN fault reset of drive {a} not sent")
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health
@@ -498,7 +502,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
     max_err = c.integer("max_error_frames", 1, lo=1)
     tx_fail = c.integer("tx_fail_ticks", 3, lo=1)
     log = c.string("log", None) if c.has("log") else None
-    reset_ack = c.number("reset_ack_s", RESET_ACK_S, lo=0.0)
+    reset_ack = c.number("reset_ack_s", RESET_ACK_S, lo=0.0, hi=MAX_RESET_ACK_S)
     drives = drive_options(c)
     try:
         bus = open_bus(interface, channel, **options)

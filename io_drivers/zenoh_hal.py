@@ -56,6 +56,7 @@ from contracts.hal import (
     DRIVE_SW_FAULT,
     DRIVE_SW_LH_OPEN,
     DRIVE_SW_OPERATION_ENABLED,
+    MAX_RESET_ACK_S,
     RESET_ACK_S,
     ChannelHealth,
     DriveOffWatch,
@@ -376,5 +377,7 @@ def from_config(sec: Section, ctx: HalContext) -> ZenohHal:
         zenoh_extra=for_opener(ctx.zenoh_extra) if ctx.zenoh_extra else None,
         ranges=plausible_ranges(ctx.crane) if ctx.crane is not None else None,
         drives=drive_options(z),
-        reset_ack_s=z.number("reset_ack_s", lo=0.0) if z.has("reset_ack_s") else None,
+        reset_ack_s=(
+            z.number("reset_ack_s", lo=0.0, hi=MAX_RESET_ACK_S) if z.has("reset_ack_s") else None
+        ),
     )

@@ -92,6 +92,14 @@ class DriveModule:
     silent: bool = False  # fault injection: stops reporting (status and heartbeat)
 
 
+def _take_reset(v: ValveModule, now: int) -> None:
+    """The valve clears its latched fault; its watchdog re-arms with the next command."""
+    v.reset_due_ns = None
+    v.state, v.fault_code, v.setpoint = 0, 0, 0.0
+    v.last_cmd_ns = now
+    v.armed = False
+
+
 class CanDevices:
     def __init__(
         self,
@@ -215,6 +223,8 @@ class CanDevices:
                 for i, v in enumerate(self.valves.values()):
                     if section in (i, 15) and v.state == 1 and v.reset_due_ns is None:
                         v.reset_due_ns = now + self.reset_delay_ns
+                        if not self.reset_delay_ns:  # at once: a command after it counts
+                            _take_reset(v, now)
 
     def tick(self) -> None:
         """One 10 ms device cycle: take commands, run the plant, send what is due."""
@@ -222,10 +232,7 @@ class CanDevices:
         self._receive(now)
         for v in self.valves.values():  # a ValveReset falls due
             if v.reset_due_ns is not None and now >= v.reset_due_ns:
-                v.reset_due_ns = None
-                v.state, v.fault_code, v.setpoint = 0, 0, 0.0
-                v.last_cmd_ns = now
-                v.armed = False
+                _take_reset(v, now)
         booted = now - self.start_ns >= self.boot_ns
         for v in self.valves.values():
             if v.state == 3 and booted:

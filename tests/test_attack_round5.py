@@ -147,6 +147,7 @@ def hmi(tmp_path_factory):
         assert time.monotonic() < deadline, "the HMI never saw crane hmf1"
         time.sleep(0.1)
     try:
+        app.state.backend = backend
         yield lv, app
     finally:
         backend.close()
@@ -260,3 +261,32 @@ def test_hmi_estop_with_hostile_bodies_and_headers_still_stops(hmi):
         assert reply["status"] == 200, reply
         assert lv.svc.loop.state.value == "ESTOP"
         _to_idle(lv)
+
+
+def test_hmi_estop_to_a_crane_that_dropped_out_of_the_list_for_a_moment_is_still_sent(hmi):
+    """Found in review: the e-stop worker was picked from the live crane list, rebuilt every
+    2 s; a starved runtime whose liveliness reply came late dropped out of it, its e-stop went
+    to the shared worker for unknown ids, which ghost e-stops from any page kept full, and
+    the operator's E-STOP was answered 503 and never sent. A crane once listed keeps its own
+    worker."""
+    lv, app = hmi
+    backend = app.state.backend
+    _to_idle(lv)
+
+    async def attack() -> tuple[float, dict]:
+        backend.cranes = []  # the crane missed one liveliness round
+        ghosts = [
+            asyncio.create_task(_call(app, "POST", f"/api/ghost{i}/estop")) for i in range(12)
+        ]
+        await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        reply = await _call(app, "POST", "/api/hmf1/estop")
+        took = time.monotonic() - t0
+        await asyncio.gather(*ghosts)
+        return took, reply
+
+    took, reply = asyncio.run(attack())
+    assert reply["status"] == 200, reply
+    assert lv.svc.loop.state.value == "ESTOP"
+    assert took < 1.0, f"the e-stop was answered {took:.2f} s after it was pressed"
+    _to_idle(lv)

@@ -473,6 +473,43 @@ def test_hostile_drive_keys_are_refused_naming_the_file_and_key(extra, key):
     assert len(str(err.value)) < 300
 
 
+@pytest.mark.parametrize("value", [3600, 1e300, -0.1, math.nan, True, "0.5"])
+def test_a_reset_ack_that_would_hide_a_fault_for_long_is_refused(value):
+    """Found in review: reset_ack_s 3600 hid a persisting valve fault an hour after each
+    reset, and 1e300 overflowed into an OverflowError, not a config error."""
+    from contracts.hal import HalContext
+    from io_drivers import can_hal
+
+    sec = Section(
+        {"can": {"interface": "virtual", "channel": "rk", "reset_ack_s": value}}, "run.yaml", "hal"
+    )
+    with pytest.raises(ConfigError) as err:
+        can_hal.from_config(sec, HalContext("hmf1", 0.01))
+    assert str(err.value).startswith("run.yaml: hal.can.reset_ack_s: "), str(err.value)
+
+
+class _NoSendBus(can.BusABC):
+    """A bus that takes nothing: every send raises, as a full transmit queue does."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="nosend")
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("Transmit buffer full")
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def test_a_reset_whose_frames_the_bus_refuses_is_a_fault_naming_them():
+    """Found in review: reset() ignored a ValveReset (or a drive's fault reset) the bus
+    refused, then waited for devices that never got it: the operator's reset looked taken."""
+    hal = CanHal(_NoSendBus(), clock=lambda: 0, drives=DRIVES)
+    hal.reset()
+    assert "CAN ValveReset not sent" in hal.faults
+    assert "CAN fault reset of drive main not sent" in hal.faults
+
+
 # ---- seeded fuzz: drive frames with the HAL's calls between ----
 def _hostile_drive_frame(rnd: random.Random, counters: dict[str, int]) -> can.Message:
     name = rnd.choice([*_DRIVE_MSGS, "Heartbeat_Drive_Main", "Heartbeat_Drive_Knuckle"])

@@ -10,9 +10,9 @@ a peer, serves it directly just the same.
 Every query goes to every runtime that answers on the crane's keys (target ALL, replies not
 consolidated): two runtimes started with the same crane id behind one router would otherwise
 each get some of the commands, and an e-stop could reach the wrong one. The e-stop goes to
-all of them and says how many took it; a status from more than one is an error naming the
-duplicate; any other command is refused when a status query to all, just before it, finds
-more than one runtime.
+all of them and says how many took it, and so does a path stop; a status from more than one
+is an error naming the duplicate; any other command is refused when a status query to all,
+just before it, finds more than one runtime.
 
 Exit codes: 0 done, 1 refused, no runtime answering or the session not accepted, 2 bad usage
 (a malformed endpoint, an unreadable password file). ``--json`` prints the
@@ -167,8 +167,9 @@ class Client:
                     "no_runtime": True,
                 }
             self._checked.add(base)
-        # a command that changes what the crane does goes to one runtime only: asked first
-        n = 1 if name in ("estop", "status") else self.runtimes_answering(cid)
+        # a command that changes what the crane does goes to one runtime only: asked first;
+        # an e-stop or a controlled stop is as safe twice, and must not wait for the probe
+        n = 1 if name in ("estop", "status", "path_stop") else self.runtimes_answering(cid)
         if n > 1:
             return False, {
                 "error": f"{n} runtimes answer as crane {cid} (the same "
@@ -187,13 +188,14 @@ class Client:
         answers = [_answer(r) for r in replies]
         if len(answers) == 1:
             return answers[0]
-        # an e-stop: every runtime must have taken it; a status: not one crane's, an error
-        ok = name == "estop" and all(a[0] for a in answers)
+        # a stop: every runtime must have taken it; a status: not one crane's, an error
+        ok = name in ("estop", "path_stop") and all(a[0] for a in answers)
         first = next((a[1] for a in answers if not a[0]), answers[0][1])
         note = f"{len(answers)} runtimes answer as crane {cid} (the same crane id twice)"
-        if name == "estop":
+        if name in ("estop", "path_stop"):
             taken = sum(a[0] for a in answers)
-            note += f"; {taken} of {len(answers)} took the e-stop"
+            what = "e-stop" if name == "estop" else "stop"
+            note += f"; {taken} of {len(answers)} took the {what}"
         key_ = "message" if ok else "error"
         text = f"{first[key_]} ({note})" if first.get(key_) else note
         return ok, {**first, key_: text, "duplicate": True}

@@ -12,11 +12,11 @@ Commands: every POST is decoded against its schema in ``contracts.operator`` her
 the CLI could not send is refused with the same message the runtime would give) and sent
 as the CLI sends it, so the runtime validates it once more and its access control decides
 (a viewer's commands never reach it). The e-stop has its own threads, so no slow request
-can hold it up; it needs nothing but a Zenoh link: one per crane the HMI sees alive, one for
-e-stop-all and one for ids it does not see (found by attack: e-stops to crane ids nobody
-serves, 1 s each, held a shared pool and delayed the real one by N/4 s). Other commands and
-the path lists run at most 4 at a time, and only for cranes the HMI sees alive (an <img> on
-any page can send a GET).
+can hold it up; it needs nothing but a Zenoh link: one per crane the HMI has ever listed, one
+for e-stop-all and one for ids it has never listed (found by attack: e-stops to crane ids
+nobody serves, 1 s each, held a shared pool and delayed the real one by N/4 s). Other
+commands and the path lists run at most 4 at a time, and only for cranes the HMI has listed
+(an <img> on any page can send a GET).
 
 The server listens only where told (default 127.0.0.1:8460). A command must be JSON from the
 page's own origin and the Host must be the one listened on: another site open in the
@@ -75,6 +75,9 @@ class Backend:
         self._seq = 0
         self.bad_messages = 0
         self.cranes: list[str] = []
+        # every crane id ever listed, never pruned: a crane that drops out of the list for a
+        # moment (a starved runtime's liveliness reply late) keeps its own e-stop worker
+        self.seen: set[str] = set()
         self._status: dict[str, tuple[float, bool, dict]] = {}
         self._inflight: set[str] = set()
         # e-stop workers: one per crane seen alive, "*" for e-stop-all, "?" for other ids
@@ -140,6 +143,7 @@ class Backend:
             seen = set(self._samples)
         ids = sorted(set(ids or []) | {c for c in seen if self._fresh(c, now)})
         self.cranes = ids
+        self.seen.update(ids)
         if self.linked and ids:
             self._unlinked_since = None
         elif self._unlinked_since is None:
@@ -194,7 +198,7 @@ class Backend:
     # ---- commands ----
     def estop_worker(self, cid: str | None) -> tuple[ThreadPoolExecutor, threading.Semaphore]:
         """The worker an e-stop to ``cid`` runs on (None: to all) and its queue's slots."""
-        name = "*" if cid is None else cid if cid in self.cranes else "?"
+        name = "*" if cid is None else cid if cid in self.seen else "?"
         with self._lock:
             if name not in self._estops:
                 self._estops[name] = (
@@ -204,11 +208,11 @@ class Backend:
             return self._estops[name]
 
     def known(self, cid: str) -> str | None:
-        """Why ``cid`` is not a crane to command here (None: it is one the HMI sees)."""
-        if cid in self.cranes:
+        """Why ``cid`` is not a crane to command here (None: one the HMI has listed)."""
+        if cid in self.seen:
             return None
-        seen = ", ".join(self.cranes) or "none"
-        return f"no runtime of crane {cid} is alive here (cranes seen: {seen})"
+        seen = ", ".join(sorted(self.seen)) or "none"
+        return f"no runtime of crane {cid} has been seen here (cranes seen: {seen})"
 
     def estop(self, cid: str | None) -> tuple[bool, dict]:
         if cid is None:
