@@ -32,43 +32,9 @@ def _acc_oil(emu: CraneEmulator, act: str) -> float:
     return v["ACC_V0"] * (1.0 - (v["ACC_P0"] / pa) ** (1.0 / v["ACC_N"]))
 
 
-def _circuit_oil(emu: CraneEmulator, act: str) -> float:
-    """Oil in the cylinder's chambers and the two lines, V (1 + p / beta) (m^3): with the
-    accumulator's, what the closed circuit holds (the pump's leakage stays inside it)."""
-    y, beta = emu.y, emu.P[L.P_BETA]
-    c = L.CYLINDERS.index(act)
-    cyl = emu.params.cylinder(act)
-    x = y[L.S_Q + L.CYL_COORD[c]]
-    sb = L.S_CYL + c * L.CYL_STRIDE
-    s = L.S_EHA + c * L.EHA_STRIDE
-    vl = emu.params.eha.values["V_LINE"]
-    parts = (
-        (cyl.v0a + cyl.area_a * (x - cyl.x_min), y[sb + L.C_PA]),
-        (cyl.v0b + cyl.area_b * (cyl.x_max - x), y[sb + L.C_PB]),
-        (vl, y[s + L.E_P1]),
-        (vl, y[s + L.E_P2]),
-    )
-    return sum(v * (1.0 + p / beta) for v, p in parts)
-
-
-def _side_oil(emu: CraneEmulator, act: str, side_a: bool) -> float:
-    """Oil in one side (chamber and its line), V (1 + p / beta), m^3."""
-    y, beta = emu.y, emu.P[L.P_BETA]
-    c = L.CYLINDERS.index(act)
-    cyl = emu.params.cylinder(act)
-    x = y[L.S_Q + L.CYL_COORD[c]]
-    sb = L.S_CYL + c * L.CYL_STRIDE
-    s = L.S_EHA + c * L.EHA_STRIDE
-    vl = emu.params.eha.values["V_LINE"]
-    if side_a:
-        parts = ((cyl.v0a + cyl.area_a * (x - cyl.x_min), y[sb + L.C_PA]), (vl, y[s + L.E_P1]))
-    else:
-        parts = ((cyl.v0b + cyl.area_b * (cyl.x_max - x), y[sb + L.C_PB]), (vl, y[s + L.E_P2]))
-    return sum(v * (1.0 + p / beta) for v, p in parts)
-
-
 def _volumes(emu: CraneEmulator, act: str) -> list[tuple[float, float]]:
-    """(volume m^3, pressure Pa) of the chambers and lines of the cylinder's EHA."""
+    """(volume m^3, pressure Pa) of the cylinder's EHA: chamber A, chamber B, line 1 (A's),
+    line 2 (B's)."""
     y = emu.y
     c = L.CYLINDERS.index(act)
     cyl = emu.params.cylinder(act)
@@ -82,6 +48,22 @@ def _volumes(emu: CraneEmulator, act: str) -> list[tuple[float, float]]:
         (vl, y[s + L.E_P1]),
         (vl, y[s + L.E_P2]),
     ]
+
+
+def _oil(parts, beta: float) -> float:
+    return sum(v * (1.0 + p / beta) for v, p in parts)
+
+
+def _circuit_oil(emu: CraneEmulator, act: str) -> float:
+    """Oil in the cylinder's chambers and the two lines, V (1 + p / beta) (m^3): with the
+    accumulator's, what the closed circuit holds (the pump's leakage stays inside it)."""
+    return _oil(_volumes(emu, act), emu.P[L.P_BETA])
+
+
+def _side_oil(emu: CraneEmulator, act: str, side_a: bool) -> float:
+    """Oil in one side (chamber and its line), V (1 + p / beta), m^3."""
+    a, b, line_a, line_b = _volumes(emu, act)
+    return _oil((a, line_a) if side_a else (b, line_b), emu.P[L.P_BETA])
 
 
 def _taken_up(before, after, beta: float) -> float:
