@@ -310,12 +310,19 @@ def decode_fault(raw: bytes) -> FaultRequest:
     raise WireError(f"fault {kind!r} refused: {text}")
 
 
+MAX_ERROR_REPLY_BYTES = 4096
+
+
 def error_text(raw: bytes, limit: int = 200) -> str:
-    """The ``error`` of an error reply, bounded; a reply that is not one is said so."""
+    """The ``error`` of an error reply, bounded and printable (it reaches the operator's
+    status line: no terminal control sequences); a reply that is not one is said so."""
+    if len(raw) > MAX_ERROR_REPLY_BYTES:  # not read: a real one is a line of text
+        return f"error reply too large ({len(raw)} bytes)"
     try:
-        return msgspec.json.decode(raw, type=ErrorReply).error[:limit]
+        text = msgspec.json.decode(raw, type=ErrorReply).error[:limit]
     except msgspec.DecodeError:
         return f"unreadable error reply ({len(raw)} bytes)"
+    return "".join(c if c.isprintable() else "?" for c in text)
 
 
 def encode(msg: Struct) -> bytes:

@@ -3,13 +3,15 @@
 The interface and channel come from configuration (socketcan on vcan0 or can0, virtual,
 udp_multicast), never from code. Frames are drained without blocking at the start of each
 tick; a frame with the wrong length, a bad checksum, a counter jump or a value out of range is
-rejected and counted, and no exception leaves ``read()``. Faults (``faults``, which the
-runtime turns into its safe state): bus-off or too many error frames, a valve reporting a
-fault or going silent, a transmit queue that stays full. A fault that recurs (an error-frame
-storm: one per frame) is counted, not appended again, so ``faults`` and the fault message stay
-a few short strings and each frame costs a dict lookup. A sensor channel with no frame for
-``stale_periods`` of its periods reads as MISSING. ``safe_state()`` never raises: a send that
-fails is counted, and the valves' own command timeout takes them to neutral.
+rejected and counted, and no exception leaves ``read()``; so is a channel's value outside its
+physical range (``plausible_ranges``, as on the Zenoh HAL: reason ``range``), never used.
+Faults (``faults``, which the runtime turns into its safe state): bus-off or too many error
+frames, a valve reporting a fault or going silent, a transmit queue that stays full. A fault
+that recurs (an error-frame storm: one per frame) is counted, not appended again, so
+``faults`` and the fault message stay a few short strings and each frame costs a dict lookup.
+A sensor channel with no frame for ``stale_periods`` of its periods reads as MISSING.
+``safe_state()`` never raises: a send that fails is counted, and the valves' own command
+timeout takes them to neutral.
 
 A frame's age is its own: python-can's ``msg.timestamp`` (the kernel's receive time on
 socketcan and udp_multicast, the send time on virtual; seconds of ``time.time``) read against
@@ -81,6 +83,7 @@ from contracts.hal import (
     ResetAck,
     drive_faults,
     drive_setpoint,
+    plausible_ranges,
 )
 from io_drivers.factory import DRIVE_KEYS, DriveOptions, drive_options
 
@@ -125,10 +128,12 @@ class CanHal:
         drives: DriveOptions | None = None,
         frame_clock: Callable[[], float] | None = None,
         reset_ack_s: float = RESET_ACK_S,
+        ranges: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
         """``frame_clock``: the clock of the frames' timestamps (default ``time.time`` with
         the default ``clock``; with an injected ``clock`` and none, frames are stamped at the
-        read)."""
+        read). ``ranges``: channel -> (lo, hi) a value must lie in (default
+        ``plausible_ranges`` of the default crane file), as on the Zenoh HAL."""
         self.bus = bus
         # every frame in and out, in python-can's candump-style .log format (or .asc, .blf)
         self._log = can.Logger(log) if log else None
@@ -143,6 +148,16 @@ class CanHal:
         self.frame_clock = frame_clock
         self.untimed_frames = 0  # frames whose timestamp is not on frame_clock
         self.channels = tuple(SENSOR_SIGNALS)
+        if ranges is None:
+            from config import load_crane
+
+            ranges = plausible_ranges(load_crane())
+        # a DBC signal's range is the wire's (strokes 0-6 m): what the crane can physically
+        # read is narrower, and a value outside it is rejected, never used (found by attack:
+        # a 5 m main stroke was OK and drove the main valve to full with no fault)
+        self._range = {
+            ch: tuple(map(float, ranges.get(ch, (-math.inf, math.inf)))) for ch in self.channels
+        }
         self.faults = Faults()
         self.truth = None  # a real or remote plant: no ground truth
         self._values = dict.fromkeys(self.channels, math.nan)
@@ -259,9 +274,14 @@ class CanHal:
                 self._fault(f"valve {valve} reports a fault: {FAULT_CODES.get(code, code)}")
         for ch in self._by_message.get(name, ()):
             _, signal, factor = SENSOR_SIGNALS[ch]
-            self._values[ch] = sig[signal] * factor
-            self._rx_ns[ch] = now
+            value = sig[signal] * factor
             h = self._health[ch]
+            lo, hi = self._range[ch]
+            if not lo <= value <= hi:  # implausible: the last good value ages towards MISSING
+                h.reject("range")
+                continue
+            self._values[ch] = value
+            self._rx_ns[ch] = now
             h.received += 1
             h.last_rx_ns = now
             if ch in IMU_QUALITY:
@@ -517,6 +537,7 @@ def from_config(sec: Section, ctx: HalContext) -> CanHal:
         log=log,
         drives=drives,
         reset_ack_s=reset_ack,
+        ranges=plausible_ranges(ctx.crane) if ctx.crane is not None else None,
     )
 
 

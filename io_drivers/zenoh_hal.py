@@ -43,6 +43,7 @@ from config import Section
 from config.bus import endpoints, for_opener, key, zenoh_config
 from contracts.emulator import (
     CHANNELS,
+    MAX_ERROR_REPLY_BYTES,
     DriveCommand,
     DriveStatus,
     SensorMessage,
@@ -124,6 +125,7 @@ class ZenohHal:
         self._rx_ns = [0] * n
         self._last_seq = -1
         self._last_seq_ns = 0
+        self._held: tuple[SensorMessage, int] | None = None  # the last refused as backwards
         self._step_ns = 0  # lockstep: when the last step's reply was taken
         self.rejected = 0
         self.tx_errors = 0
@@ -138,6 +140,8 @@ class ZenohHal:
         if reset_ack_s is None:
             reset_ack_s = 0.0 if lockstep else RESET_ACK_S
         self._ack = ResetAck(reset_ack_s)
+        self._target_all = zenoh.QueryTarget.ALL
+        self._no_consolidation = zenoh.ConsolidationMode.NONE
         self.session = zenoh.open(zenoh_config(listen, connect, zenoh_extra))
         deadline = time.monotonic() + connect_timeout_s
         while not list(self.session.liveliness().get(f"{self._base}/alive", timeout=0.5)):
@@ -194,6 +198,7 @@ class ZenohHal:
         if last >= 0:
             if seq <= last:
                 self._reject_all("seq_repeat" if seq == last else "seq_backwards")
+                self._held = (msg, now)  # a restarted node's: taken by reset() if recent
                 return False
             allowed = SEQ_SLACK + 2 * (now - self._last_seq_ns) / (self.period_s * 1e9)
             if seq - last > allowed:
@@ -269,13 +274,33 @@ class ZenohHal:
         self._step_ns = time.monotonic_ns()  # nothing older than this step counts as fresh
         req = StepRequest(commands=cmds, drives=drives)
         try:
-            replies = list(self.session.get(f"{self._base}/step", payload=encode(req), timeout=5.0))
+            replies = list(
+                self.session.get(
+                    f"{self._base}/step",
+                    payload=encode(req),
+                    timeout=5.0,
+                    # every node on the key, not one of them: two emulators stepping on one
+                    # command, their samples taken in turn, were read as one plant
+                    target=self._target_all,
+                    consolidation=self._no_consolidation,
+                )
+            )
         except Exception as exc:
             self.faults.add(f"emulator step failed: {type(exc).__name__}")
             return
+        if len(replies) > 1:
+            self.faults.add(f"{len(replies)} emulator nodes answer the step of {self._base}")
+            self._reject_all("duplicate")
+            return
         if not replies or replies[0].ok is None:
-            err = error_text(replies[0].err.payload.to_bytes()) if replies else "no reply"
-            self.faults.add(f"emulator step failed: {err}")
+            err = replies[0].err.payload if replies else None
+            if err is None:
+                why = "no reply"
+            elif len(err) > MAX_ERROR_REPLY_BYTES:  # refused unread, as an oversized reply
+                why = f"error reply too large ({len(err)} bytes)"
+            else:
+                why = error_text(err.to_bytes())
+            self.faults.add(f"emulator step failed: {why}")
             return
         payload = replies[0].ok.payload
         if len(payload) > 2 * MAX_MESSAGE_BYTES:  # sensors and truth
@@ -331,8 +356,15 @@ class ZenohHal:
         self.faults.clear()
         self._disabled = False
         self._fault_reset = bool(self.drive_state)
-        self._ack.reset(time.monotonic_ns())
+        now = time.monotonic_ns()
+        self._ack.reset(now)
         self._last_seq = -1  # a restarted emulator counts from 1 again
+        # and its newest message, refused as going backwards, is taken now if it is still
+        # fresh: the reset's own check reads the HAL before any new one arrives (found by
+        # attack: the first reset after a node restart was always refused, sensors MISSING)
+        held, self._held = self._held, None
+        if held is not None and now - held[1] <= self.stale_periods * self.period_s * 1e9:
+            self._accept(*held)
 
     def health(self) -> dict[str, ChannelHealth]:
         return self._health

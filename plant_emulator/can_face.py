@@ -110,7 +110,11 @@ class CanDevices:
         boot_delay_s: float = 0.3,
         clock=time.monotonic_ns,
         reset_delay_s: float = 0.0,
+        frame_clock=None,
     ) -> None:
+        """``frame_clock``: the clock of the frames' timestamps (default ``time.time`` with the
+        default ``clock``): a command's age is its own, as on a real module, whose watchdog
+        sees each frame when it arrives; with none, frames are stamped when drained."""
         self.emu = emu
         self.bus = bus
         self.mm = mm or MessageMap()
@@ -120,6 +124,9 @@ class CanDevices:
         # fault meanwhile: the controller must not take those reports for a failed reset
         self.reset_delay_ns = int(reset_delay_s * 1e9)
         self.clock = clock
+        if frame_clock is None and clock is time.monotonic_ns:
+            frame_clock = time.time
+        self.frame_clock = frame_clock
         self.valves = {v: ValveModule(s) for v, s in zip(VALVES, SECTIONS, strict=True)}
         # an EHA cylinder's drive takes the place of its valve section's command
         # EHA servo drives, where the plant has them (an ideal-actuator plant has none)
@@ -163,14 +170,32 @@ class CanDevices:
         with contextlib.suppress(can.CanError, OSError):
             self.bus.send(self.mm.encode(name, signals, c), timeout=0.0)
 
+    def _arrived(self, msg: can.Message, now: int, wall: float | None) -> int:
+        """When ``msg`` arrived, on the device clock: a frame drained late from a backlog (a
+        frame storm beyond MAX_FRAMES_PER_TICK) is as old as it is (found by attack: each old
+        command drained re-armed the watchdog, and a valve held its set-point 0.7 s after its
+        controller stopped, with a 0.1 s timeout)."""
+        if wall is None:
+            return now
+        try:
+            age = wall - float(msg.timestamp)
+        except (TypeError, ValueError, OverflowError):
+            return now
+        if not 0.0 <= age <= 60.0:  # not on the frame clock (NaN too): taken as arrived now
+            return now
+        return now - int(age * 1e9)
+
     def _receive(self, now: int) -> None:
         # bounded, so a frame storm cannot stall the plant's tick; no frame ends the emulator
+        wall = self.frame_clock() if self.frame_clock is not None else None
         for _ in range(MAX_FRAMES_PER_TICK):
             try:
                 msg = self.bus.recv(timeout=0.0)
             except (can.CanError, OSError):
+                # one frame the bus could not read (a datagram udp_multicast cannot unpack):
+                # counted, and the next is taken, as a module ignores a corrupt frame
                 self.bad_frames += 1
-                return
+                continue
             if msg is None:
                 return
             if msg.is_error_frame:
@@ -192,12 +217,13 @@ class CanDevices:
                 if not self._counters.check(name, int(sig["AliveCounter"])):
                     v.rejected += 1  # a counter jump: the frame is not trusted, timing goes on
                     continue
+                at = self._arrived(msg, now, wall)
                 if v.armed and v.state == 0:
-                    gap = now - v.last_cmd_ns
+                    gap = at - v.last_cmd_ns
                     v.max_gap_ns = max(v.max_gap_ns, gap)
                     v.gaps_over_2_periods += gap > 2 * self._tick_ms * 1_000_000
                 v.commands += 1
-                v.last_cmd_ns = now
+                v.last_cmd_ns = max(v.last_cmd_ns, at)
                 v.armed = True
                 v.enabled = sig["Mode"] == 1
                 if v.state == 0:
@@ -214,7 +240,7 @@ class CanDevices:
                     d.timed_out = False
                     self.emu.drive_command(d.actuator, False, False, fault_reset=True)
                 d.commands += 1
-                d.last_cmd_ns = now
+                d.last_cmd_ns = max(d.last_cmd_ns, self._arrived(msg, now, wall))
                 d.armed = True
                 d.rpm = float(sig["TargetVelocity"])
                 d.control = cw

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import time
 from pathlib import Path
 
 from contracts.can_frames import open_bus
@@ -42,7 +43,9 @@ def run_can_node(
         print(f"crane emulator: {exc}", flush=True)
         return 1
     clock = MonotonicClock()
-    devices = CanDevices(emu, bus, command_timeout_s=command_timeout_s, clock=clock.now_ns)
+    devices = CanDevices(
+        emu, bus, command_timeout_s=command_timeout_s, clock=clock.now_ns, frame_clock=time.time
+    )
     tick_s = emu.params.tick_s
     # catch_up keeps plant time in step with wall time; the emulator has no safe state
     sched = FixedPeriodScheduler(clock, round(tick_s * 1e9), OverrunPolicy.CATCH_UP)

@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         command_timeout_s=args.command_timeout,
         clock=clock.now_ns,
         reset_delay_s=args.reset_delay,
+        frame_clock=time.time,  # commands aged by the kernel's receive stamps
     )
     for name in filter(None, args.silent.split(",")):
         devices.stop_sensor(name)  # and its node sends no heartbeat either: not fitted
