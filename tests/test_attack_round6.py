@@ -616,7 +616,9 @@ def test_after_the_emulator_node_restarts_the_first_reset_is_accepted(tmp_path, 
         sil.kill_emulator()
         sil.wait_fault(3.0)
         sil.start_emulator()
-        time.sleep(4.0)  # the node is back, publishing (stepping, in lockstep), relinked
+        # the node is back, publishing (stepping, in lockstep), and relinked: Zenoh retries the
+        # runtime's connect 1, 2, then every 4 s, so 8 s covers a retry with room on a loaded VM
+        time.sleep(8.0)
         first = sil.reset()
         second = sil.reset() if first.returncode != 0 else first
         assert first.returncode == 0, (
