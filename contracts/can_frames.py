@@ -12,6 +12,7 @@ counter continuity is checked per message by ``Counters``.
 from __future__ import annotations
 
 import errno
+import math
 from pathlib import Path
 
 import can
@@ -102,6 +103,15 @@ class MessageMap:
 
 def _names(m) -> set[str]:
     return {s.name for s in m.signals}
+
+
+def frame_age_s(msg: can.Message, wall: float) -> float:
+    """How long ago ``msg`` arrived by its own stamp (python-can's ``timestamp``, seconds of
+    the clock ``wall`` was read from); NaN when the stamp is not a number."""
+    try:
+        return wall - float(msg.timestamp)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
 
 
 class Counters:

@@ -68,6 +68,7 @@ from contracts.can_frames import (
     Counters,
     FrameError,
     MessageMap,
+    frame_age_s,
     open_bus,
 )
 from contracts.hal import (
@@ -212,10 +213,7 @@ class CanHal:
         """When ``msg`` arrived, on the HAL's clock: ``now`` less its age by its own stamp."""
         if wall is None:
             return now
-        try:
-            age = wall - float(msg.timestamp)
-        except (TypeError, ValueError, OverflowError):
-            age = math.nan
+        age = frame_age_s(msg, wall)
         if not -_STAMP_TOLERANCE_S <= age <= wall - self._opened_wall + _STAMP_TOLERANCE_S:
             self.untimed_frames += 1  # NaN too
             return now

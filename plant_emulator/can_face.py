@@ -32,6 +32,7 @@ from contracts.can_frames import (
     SW_FAULT,
     Counters,
     MessageMap,
+    frame_age_s,
 )
 from contracts.signals import VALVES
 from plant_emulator.model import CraneEmulator
@@ -177,10 +178,7 @@ class CanDevices:
         controller stopped, with a 0.1 s timeout)."""
         if wall is None:
             return now
-        try:
-            age = wall - float(msg.timestamp)
-        except (TypeError, ValueError, OverflowError):
-            return now
+        age = frame_age_s(msg, wall)
         if not 0.0 <= age <= 60.0:  # not on the frame clock (NaN too): taken as arrived now
             return now
         return now - int(age * 1e9)
